@@ -1,0 +1,13 @@
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(Threads REQUIRED)
+
+# The presentpostures command-line program: main.cpp plus one file per subcommand.
+add_executable(presentpostures_cli
+  presentpostures/main.cpp
+  presentpostures/cmd_calibrate.cpp)
+set_target_properties(presentpostures_cli PROPERTIES OUTPUT_NAME presentpostures)
+target_include_directories(presentpostures_cli PRIVATE presentpostures)
+target_link_libraries(presentpostures_cli PRIVATE presentpostures::presentpostures presentpostures_strict_warnings
+                                                  CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads)
+install(TARGETS presentpostures_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -1,0 +1,13 @@
+#pragma once
+
+// Each subcommand lives in its own cmd_<name>.cpp and registers itself here.
+// A command's callback throws presentpostures::InputError for bad input;
+// main() turns that into exit status 2 and one line on stderr.
+
+#include <CLI/CLI.hpp>
+
+namespace presentpostures::cli {
+
+void register_calibrate(CLI::App& app);
+
+}  // namespace presentpostures::cli

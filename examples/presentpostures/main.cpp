@@ -1,0 +1,34 @@
+#include <exception>
+#include <iostream>
+#include <presentpostures/error.hpp>
+#include <presentpostures/version.hpp>
+
+#include "commands.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"presentpostures: fuse Kinect v2 skeletons with smartwatch IMU orientations"};
+  app.set_version_flag("--version", presentpostures::version_string);
+  app.require_subcommand(1);
+
+  presentpostures::cli::register_calibrate(app);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::cerr << "presentpostures: " << e.what() << " (see --help)\n";
+    return 2;
+  } catch (const presentpostures::InputError& e) {
+    std::cerr << "presentpostures: " << e.what() << '\n';
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "presentpostures: error: " << e.what() << '\n';
+    return 1;
+  }
+  return 0;
+}

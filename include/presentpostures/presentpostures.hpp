@@ -1,0 +1,11 @@
+#pragma once
+
+/// Umbrella header: the core only (needs Eigen alone). Adapters
+/// (presentpostures/adapters/...) and I/O (presentpostures/io/...) are
+/// included explicitly by the code that wants them.
+
+#include <presentpostures/calibration.hpp>
+#include <presentpostures/error.hpp>
+#include <presentpostures/quaternion.hpp>
+#include <presentpostures/time.hpp>
+#include <presentpostures/version.hpp>

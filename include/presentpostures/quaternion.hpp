@@ -1,0 +1,277 @@
+#pragma once
+
+/// Quaternion core: explicit component order, checked normalisation,
+/// hemisphere alignment, robust angles, exact slerp and window averaging.
+///
+/// Conventions (see docs/conventions.md):
+/// - Rotations are Eigen::Quaternion<Scalar>, Hamilton convention, active,
+///   composing right to left: `a_q_c = a_q_b * b_q_c` maps frame c
+///   coordinates to frame a coordinates.
+/// - Component order is never implicit. Eigen's constructor takes
+///   (w, x, y, z) but its coeffs() storage is (x, y, z, w); at every boundary
+///   use from_wxyz/to_wxyz or from_xyzw/to_xyzw, which say what they mean.
+/// - q and -q are the same rotation. Functions that return a rotation say
+///   which sign they return.
+
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <cmath>
+#include <algorithm>
+#include <cstddef>
+#include <iterator>
+#include <limits>
+#include <optional>
+#include <type_traits>
+#include <presentpostures/error.hpp>
+
+namespace presentpostures {
+
+template <class Scalar>
+using Quaternion = Eigen::Quaternion<Scalar>;
+using Quaterniond = Quaternion<double>;
+using Quaternionf = Quaternion<float>;
+
+/// Per-Scalar tolerances, the one place they are defined.
+template <class Scalar>
+struct Tolerance;
+
+template <>
+struct Tolerance<float> {
+  /// |q| may differ from 1 by this much before a sensor sample is flagged as non-unit.
+  static constexpr float unit_norm = 1e-3f;
+  /// Below this angle (rad) sinc uses its Taylor series.
+  static constexpr float series_angle = 1e-3f;
+};
+
+template <>
+struct Tolerance<double> {
+  static constexpr double unit_norm = 1e-6;
+  static constexpr double series_angle = 1e-4;
+};
+
+template <>
+struct Tolerance<long double> {
+  static constexpr long double unit_norm = 1e-9L;
+  static constexpr long double series_angle = 1e-5L;
+};
+
+// ---------------------------------------------------------------------------
+// Explicit component order
+
+/// Builds a quaternion from components in scalar-first order.
+template <class Scalar>
+Quaternion<Scalar> from_wxyz(Scalar w, Scalar x, Scalar y, Scalar z) {
+  return Quaternion<Scalar>(w, x, y, z);
+}
+
+/// Builds a quaternion from a 4-vector in scalar-first order (w, x, y, z).
+template <class Derived>
+Quaternion<typename Derived::Scalar> from_wxyz(const Eigen::MatrixBase<Derived>& wxyz) {
+  EIGEN_STATIC_ASSERT_VECTOR_SPECIFIC_SIZE(Derived, 4);
+  return Quaternion<typename Derived::Scalar>(wxyz(0), wxyz(1), wxyz(2), wxyz(3));
+}
+
+/// Builds a quaternion from components in scalar-last order.
+template <class Scalar>
+Quaternion<Scalar> from_xyzw(Scalar x, Scalar y, Scalar z, Scalar w) {
+  return Quaternion<Scalar>(w, x, y, z);
+}
+
+/// Builds a quaternion from a 4-vector in scalar-last order (x, y, z, w).
+template <class Derived>
+Quaternion<typename Derived::Scalar> from_xyzw(const Eigen::MatrixBase<Derived>& xyzw) {
+  EIGEN_STATIC_ASSERT_VECTOR_SPECIFIC_SIZE(Derived, 4);
+  return Quaternion<typename Derived::Scalar>(xyzw(3), xyzw(0), xyzw(1), xyzw(2));
+}
+
+/// Components in scalar-first order (w, x, y, z).
+template <class Scalar>
+Eigen::Matrix<Scalar, 4, 1> to_wxyz(const Quaternion<Scalar>& q) {
+  return {q.w(), q.x(), q.y(), q.z()};
+}
+
+/// Components in scalar-last order (x, y, z, w).
+template <class Scalar>
+Eigen::Matrix<Scalar, 4, 1> to_xyzw(const Quaternion<Scalar>& q) {
+  return {q.x(), q.y(), q.z(), q.w()};
+}
+
+// ---------------------------------------------------------------------------
+// Validation and normalisation
+
+enum class QuaternionProblem {
+  none,        ///< finite and non-zero: can be normalised
+  not_finite,  ///< a component is NaN or infinite
+  zero,        ///< all components zero (Kinect leaf joints, uninitialised data)
+};
+
+inline const char* to_string(QuaternionProblem problem) {
+  switch (problem) {
+    case QuaternionProblem::none: return "none";
+    case QuaternionProblem::not_finite: return "NaN or infinite component";
+    case QuaternionProblem::zero: return "zero quaternion";
+  }
+  return "unknown";
+}
+
+/// What, if anything, prevents q from being normalised. A norm that
+/// underflows to zero counts as zero.
+template <class Scalar>
+QuaternionProblem check_quaternion(const Quaternion<Scalar>& q) {
+  const auto& c = q.coeffs();
+  if (!c.allFinite()) return QuaternionProblem::not_finite;
+  if (!(c.norm() > std::numeric_limits<Scalar>::min())) return QuaternionProblem::zero;
+  return QuaternionProblem::none;
+}
+
+/// Unit quaternion along q, or nullopt when q is zero, NaN or infinite
+/// (check_quaternion says which). The sign is kept.
+template <class Scalar>
+std::optional<Quaternion<Scalar>> safe_normalized(const Quaternion<Scalar>& q) {
+  if (check_quaternion(q) != QuaternionProblem::none) return std::nullopt;
+  // stableNorm avoids overflow for huge finite components.
+  const Scalar norm = q.coeffs().stableNorm();
+  if (!(norm > Scalar(0)) || !std::isfinite(norm)) return std::nullopt;
+  return Quaternion<Scalar>(q.coeffs() / norm);
+}
+
+/// True when | |q| - 1 | exceeds Tolerance<Scalar>::unit_norm.
+template <class Scalar>
+bool is_off_unit(const Quaternion<Scalar>& q) {
+  return std::abs(q.coeffs().norm() - Scalar(1)) > Tolerance<Scalar>::unit_norm;
+}
+
+// ---------------------------------------------------------------------------
+// Hemisphere and angles
+
+/// q or -q, whichever has a non-negative 4-D dot product with reference.
+/// Use it to keep a stream of samples continuous (sample to sample).
+template <class Scalar>
+Quaternion<Scalar> aligned_to(const Quaternion<Scalar>& q, const Quaternion<Scalar>& reference) {
+  return q.coeffs().dot(reference.coeffs()) < Scalar(0) ? Quaternion<Scalar>(-q.coeffs()) : q;
+}
+
+/// Rotation angle of q in [0, pi] (rad), for unit or non-unit q:
+/// 2 * atan2(|v|, |w|), accurate near 0 and near pi (acos is not).
+template <class Scalar>
+Scalar rotation_angle(const Quaternion<Scalar>& q) {
+  return Scalar(2) * std::atan2(q.vec().norm(), std::abs(q.w()));
+}
+
+/// Angle (rad, in [0, pi]) of the rotation taking a to b, i.e. of a^-1 * b.
+/// Insensitive to the sign of either input.
+template <class Scalar>
+Scalar angular_distance(const Quaternion<Scalar>& a, const Quaternion<Scalar>& b) {
+  return rotation_angle(Quaternion<Scalar>(a.conjugate() * b));
+}
+
+namespace detail {
+/// sin(x)/x, with its Taylor series where the quotient loses precision.
+template <class Scalar>
+Scalar sinc(Scalar x) {
+  if (std::abs(x) < Tolerance<Scalar>::series_angle) {
+    const Scalar x2 = x * x;
+    return Scalar(1) - x2 / Scalar(6) + x2 * x2 / Scalar(120);
+  }
+  return std::sin(x) / x;
+}
+}  // namespace detail
+
+/// Exact shortest-path slerp between unit quaternions a and b, t in [0, 1].
+/// b is first put on a's hemisphere; the result is on a's hemisphere. The
+/// half-angle between the 4-vectors is 2 * atan2(|b - a|, |b + a|) (never
+/// acos of a dot that may round above 1), and the weights are written with
+/// sinc so identical, near-identical and antipodal inputs are all exact.
+template <class Scalar>
+Quaternion<Scalar> slerp(const Quaternion<Scalar>& a, const Quaternion<Scalar>& b_in, Scalar t) {
+  const Quaternion<Scalar> b = aligned_to(b_in, a);
+  const Scalar theta = Scalar(2) * std::atan2((b.coeffs() - a.coeffs()).norm(),
+                                              (b.coeffs() + a.coeffs()).norm());
+  const Scalar denominator = detail::sinc(theta);  // >= 2/pi since theta <= pi/2
+  const Scalar weight_a = (Scalar(1) - t) * detail::sinc((Scalar(1) - t) * theta) / denominator;
+  const Scalar weight_b = t * detail::sinc(t * theta) / denominator;
+  return Quaternion<Scalar>(weight_a * a.coeffs() + weight_b * b.coeffs());
+}
+
+// ---------------------------------------------------------------------------
+// Averaging a window of samples
+
+/// The mean of a window of orientations and how far the samples lie from it.
+template <class Scalar>
+struct OrientationAverage {
+  Quaternion<Scalar> mean;     ///< unit, w >= 0
+  Scalar max_spread_rad = 0;   ///< largest angle from a sample to the mean
+  Scalar rms_spread_rad = 0;   ///< weighted RMS angle from the samples to the mean
+  std::size_t sample_count = 0;
+};
+
+/// Weighted average rotation by Markley's method (Markley, Cheng, Crassidis,
+/// Oshman, "Averaging Quaternions", JGCD 30(4), 2007): the eigenvector of
+/// the largest eigenvalue of M = sum_i w_i q_i q_i^T. It minimises the
+/// weighted sum of squared chordal distances, is insensitive to the signs of
+/// the samples, and needs no iteration.
+///
+/// `quaternions` is any range of Quaternion<Scalar>; `weights` any range of
+/// Scalar of the same length (or pass an empty range for equal weights).
+/// Samples are normalised first. Returns nullopt for an empty window, a
+/// sample that is zero/NaN/Inf, a negative or non-finite weight, or a total
+/// weight of zero.
+template <class QuaternionRange, class WeightRange>
+auto average_orientations(const QuaternionRange& quaternions, const WeightRange& weights)
+    -> std::optional<OrientationAverage<typename std::decay_t<decltype(*std::begin(quaternions))>::Scalar>> {
+  using Q = std::decay_t<decltype(*std::begin(quaternions))>;
+  using Scalar = typename Q::Scalar;
+  const auto count = static_cast<std::size_t>(std::distance(std::begin(quaternions), std::end(quaternions)));
+  const auto weight_count = static_cast<std::size_t>(std::distance(std::begin(weights), std::end(weights)));
+  PRESENTPOSTURES_ASSERT(weight_count == 0 || weight_count == count,
+                         "average_orientations: one weight per sample, or none");
+  if (count == 0) return std::nullopt;
+
+  Eigen::Matrix<Scalar, 4, 4> accumulated = Eigen::Matrix<Scalar, 4, 4>::Zero();
+  Scalar total_weight = 0;
+  auto weight_it = std::begin(weights);
+  for (const Q& sample : quaternions) {
+    const Scalar weight = weight_count == 0 ? Scalar(1) : static_cast<Scalar>(*weight_it++);
+    if (!std::isfinite(weight) || weight < Scalar(0)) return std::nullopt;
+    const auto unit = safe_normalized(sample);
+    if (!unit) return std::nullopt;
+    accumulated.noalias() += weight * unit->coeffs() * unit->coeffs().transpose();
+    total_weight += weight;
+  }
+  if (!(total_weight > Scalar(0))) return std::nullopt;
+
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<Scalar, 4, 4>> solver(accumulated);
+  // Eigenvalues are sorted ascending: the last column is the mean.
+  Quaternion<Scalar> mean(Eigen::Matrix<Scalar, 4, 1>(solver.eigenvectors().col(3)));
+  mean.normalize();
+  if (mean.w() < Scalar(0)) mean.coeffs() = -mean.coeffs();
+
+  OrientationAverage<Scalar> result;
+  result.mean = mean;
+  result.sample_count = count;
+  Scalar squared_sum = 0;
+  weight_it = std::begin(weights);
+  for (const Q& sample : quaternions) {
+    const Scalar weight = weight_count == 0 ? Scalar(1) : static_cast<Scalar>(*weight_it++);
+    const Scalar angle = angular_distance(mean, sample);
+    result.max_spread_rad = std::max(result.max_spread_rad, angle);
+    squared_sum += weight * angle * angle;
+  }
+  result.rms_spread_rad = std::sqrt(squared_sum / total_weight);
+  return result;
+}
+
+/// Unweighted average (see the weighted overload).
+template <class QuaternionRange>
+auto average_orientations(const QuaternionRange& quaternions) {
+  using Q = std::decay_t<decltype(*std::begin(quaternions))>;
+  using Scalar = typename Q::Scalar;
+  struct NoWeights {
+    const Scalar* begin() const { return nullptr; }
+    const Scalar* end() const { return nullptr; }
+  };
+  return average_orientations(quaternions, NoWeights{});
+}
+
+}  // namespace presentpostures

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Installs the Debian 12 packages the project builds and tests with, when
+# any is missing. Needs root (or sudo) only when something is missing.
+set -euo pipefail
+
+packages=(
+  cmake g++ make pkg-config
+  libeigen3-dev          # the only dependency of the core headers
+  catch2                 # tests
+  libbenchmark-dev       # benchmarks
+  libnanoflann-dev       # kd-tree for the shape metrics
+  libcli11-dev           # the presentpostures command-line program
+  nlohmann-json3-dev     # JSON output of the command-line program
+  libxdf-dev             # independent XDF reader, tests only
+  clang libclang-rt-14-dev  # libFuzzer targets in CI
+)
+
+missing=()
+for package in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$package" 2>/dev/null | grep -q "install ok installed" || missing+=("$package")
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  exit 0
+fi
+echo "installing: ${missing[*]}" >&2
+sudo_cmd=()
+[ "$(id -u)" -eq 0 ] || sudo_cmd=(sudo)
+"${sudo_cmd[@]}" apt-get update -qq
+DEBIAN_FRONTEND=noninteractive "${sudo_cmd[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"

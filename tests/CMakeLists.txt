@@ -1,0 +1,26 @@
+find_package(Catch2 2.13 REQUIRED)
+
+# Catch2's main is compiled once and shared by every test program.
+add_library(presentpostures_catch_main STATIC catch_main.cpp)
+target_link_libraries(presentpostures_catch_main PUBLIC Catch2::Catch2)
+target_compile_features(presentpostures_catch_main PUBLIC cxx_std_17)
+
+# Real recordings the tests read (copied into the project, see data/README.md).
+set(PRESENTPOSTURES_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
+
+# presentpostures_add_test(NAME source... [LIBS lib...]): one test program, one ctest entry.
+function(presentpostures_add_test name)
+  cmake_parse_arguments(ARG "" "" "LIBS" ${ARGN})
+  add_executable(${name} ${ARG_UNPARSED_ARGUMENTS})
+  target_link_libraries(${name} PRIVATE presentpostures::presentpostures presentpostures_catch_main
+                                        presentpostures_strict_warnings ${ARG_LIBS})
+  target_compile_definitions(${name} PRIVATE
+    PRESENTPOSTURES_TEST_DATA_DIR="${PRESENTPOSTURES_TEST_DATA_DIR}")
+  add_test(NAME ${name} COMMAND ${name})
+endfunction()
+
+presentpostures_add_test(test_quaternion test_quaternion.cpp)
+presentpostures_add_test(test_calibration test_calibration.cpp)
+presentpostures_add_test(test_csv test_csv.cpp)
+
+add_subdirectory(consumer)

@@ -1,0 +1,8 @@
+cmake_minimum_required(VERSION 3.20)
+project(presentpostures_consumer_add_subdirectory LANGUAGES CXX)
+add_subdirectory(${PRESENTPOSTURES_SOURCE_DIR} presentpostures)
+if(PRESENTPOSTURES_BUILD_TESTS OR PRESENTPOSTURES_BUILD_EXAMPLES OR PRESENTPOSTURES_BUILD_BENCHMARKS)
+  message(FATAL_ERROR "a subproject must not build presentpostures' tests, examples or benchmarks")
+endif()
+add_executable(consumer ../main.cpp)
+target_link_libraries(consumer PRIVATE presentpostures::presentpostures)

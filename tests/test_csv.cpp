@@ -1,0 +1,74 @@
+#include <catch2/catch.hpp>
+#include <presentpostures/io/csv.hpp>
+#include <sstream>
+
+using namespace presentpostures;
+
+TEST_CASE("decimal milliseconds parse exactly into nanoseconds", "[csv]") {
+  Nanoseconds t{};
+  REQUIRE(io::parse_decimal_ms("12", t));
+  CHECK(t.count() == 12000000);
+  REQUIRE(io::parse_decimal_ms("-3.5", t));
+  CHECK(t.count() == -3500000);
+  REQUIRE(io::parse_decimal_ms("1001.000250", t));
+  CHECK(t.count() == 1001000250);
+  REQUIRE(io::parse_decimal_ms("0.0000004", t));
+  CHECK(t.count() == 0);
+  REQUIRE(io::parse_decimal_ms("0.0000005", t));
+  CHECK(t.count() == 1);  // rounded half away from zero
+  REQUIRE(io::parse_decimal_ms(".5", t));
+  CHECK(t.count() == 500000);
+  // 0.1 ms has no exact double; the integer path has no rounding at all.
+  REQUIRE(io::parse_decimal_ms("3600000.1", t));
+  CHECK(t.count() == 3600000100000);
+  for (const char* bad : {"", "-", ".", "1e3", "nan", "1.2.3", "12ms", "9223372036854.775808", "99999999999999999"})
+    CHECK_FALSE(io::parse_decimal_ms(bad, t));
+  REQUIRE(io::parse_decimal_ms("9223372036854.775807", t));
+  CHECK(t.count() == 9223372036854775807);
+}
+
+TEST_CASE("CSV errors name the line and column", "[csv]") {
+  std::istringstream input("t_ms,w\n1,2\n\n3,abc\n");
+  io::CsvReader csv(input, "in.csv");
+  csv.expect_header({"t_ms", "w"});
+  REQUIRE(csv.next_row());
+  CHECK(csv.number(1) == 2.0);
+  REQUIRE(csv.next_row());  // the blank line is skipped
+  CHECK(csv.line() == 4);
+  try {
+    (void)csv.number(1);
+    FAIL("expected an InputError");
+  } catch (const InputError& e) {
+    CHECK(std::string(e.what()) == "in.csv:4:2: not a number: 'abc'");
+    CHECK(*e.position().line == 4);
+    CHECK(*e.position().column == 2);
+  }
+  CHECK_FALSE(csv.next_row());
+}
+
+TEST_CASE("CSV header and column-count problems", "[csv]") {
+  std::istringstream empty("");
+  io::CsvReader empty_csv(empty, "empty.csv");
+  CHECK_THROWS_WITH(empty_csv.read_header(), "empty.csv:1: missing header line");
+
+  std::istringstream wrong("a,b\n");
+  io::CsvReader wrong_csv(wrong, "wrong.csv");
+  CHECK_THROWS_WITH(wrong_csv.expect_header({"t_ms", "w"}), "wrong.csv:1: expected header 't_ms,w', got 'a,b'");
+
+  std::istringstream short_row("a,b\n1\n");
+  io::CsvReader short_csv(short_row, "short.csv");
+  short_csv.read_header();
+  CHECK_THROWS_WITH(short_csv.next_row(), "short.csv:2: expected 2 columns, got 1");
+  CHECK_THROWS_WITH(short_csv.column("z"), "short.csv:1: header has no column 'z'");
+
+  std::istringstream numbers("n\n7\nnan\n-4\n");
+  io::CsvReader numbers_csv(numbers, "n.csv");
+  numbers_csv.read_header();
+  REQUIRE(numbers_csv.next_row());
+  CHECK(numbers_csv.integer(0, 0, 10) == 7);
+  REQUIRE(numbers_csv.next_row());
+  CHECK(std::isnan(numbers_csv.number(0)));
+  CHECK_THROWS_WITH(numbers_csv.finite_number(0), "n.csv:3:1: not a finite number: 'nan'");
+  REQUIRE(numbers_csv.next_row());
+  CHECK_THROWS_WITH(numbers_csv.integer(0, 0, 10), "n.csv:4:1: integer out of range [0, 10]: -4");
+}
