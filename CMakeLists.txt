@@ -26,6 +26,7 @@ option(PRESENTPOSTURES_BUILD_TESTS "Build the tests" ${PRESENTPOSTURES_IS_TOP_LE
 option(PRESENTPOSTURES_BUILD_EXAMPLES "Build the presentpostures command-line program" ${PRESENTPOSTURES_IS_TOP_LEVEL})
 option(PRESENTPOSTURES_BUILD_BENCHMARKS "Build the benchmarks" ${PRESENTPOSTURES_IS_TOP_LEVEL})
 option(PRESENTPOSTURES_NATIVE "Build our own targets with -march=native (faster SIMD paths, not portable)" OFF)
+option(PRESENTPOSTURES_BUILD_FUZZERS "Build the libFuzzer targets in tests/fuzz (clang)" OFF)
 option(PRESENTPOSTURES_WERROR "Treat warnings as errors on our own targets" OFF)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)

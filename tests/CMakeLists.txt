@@ -24,3 +24,6 @@ presentpostures_add_test(test_calibration test_calibration.cpp)
 presentpostures_add_test(test_csv test_csv.cpp)
 
 add_subdirectory(consumer)
+if(PRESENTPOSTURES_BUILD_FUZZERS)
+  add_subdirectory(fuzz)
+endif()

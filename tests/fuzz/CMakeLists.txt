@@ -1,0 +1,13 @@
+# libFuzzer targets (clang only): configure with -DCMAKE_CXX_COMPILER=clang++
+# -DPRESENTPOSTURES_BUILD_FUZZERS=ON. Each target NAME has a seed corpus in corpus/NAME/.
+# .ci/run builds them and runs each for a bounded time.
+if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+  message(FATAL_ERROR "PRESENTPOSTURES_BUILD_FUZZERS needs clang (libFuzzer)")
+endif()
+
+function(presentpostures_add_fuzzer name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE presentpostures::presentpostures presentpostures_strict_warnings)
+  target_compile_options(${name} PRIVATE -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all)
+  target_link_options(${name} PRIVATE -fsanitize=fuzzer,address,undefined)
+endfunction()
