@@ -23,6 +23,21 @@ presentpostures_add_test(test_quaternion test_quaternion.cpp)
 presentpostures_add_test(test_calibration test_calibration.cpp)
 presentpostures_add_test(test_csv test_csv.cpp)
 
+# Session log (XDF). libxdf is the independent reader the tests compare with.
+# It copies XML chunks as C strings without a terminator (reads past its
+# buffer), which ASan reports inside libxdf.so; that library's interceptor
+# reports are suppressed, nothing else.
+find_package(libxdf CONFIG REQUIRED)
+add_executable(xdf_record_helper xdf_record_helper.cpp)
+target_link_libraries(xdf_record_helper PRIVATE presentpostures::presentpostures presentpostures_strict_warnings)
+presentpostures_add_test(test_xdf test_xdf.cpp LIBS XDF::xdf_shared)
+presentpostures_add_test(test_session_log test_session_log.cpp LIBS XDF::xdf_shared)
+add_dependencies(test_session_log xdf_record_helper)
+target_compile_definitions(test_session_log PRIVATE
+  PRESENTPOSTURES_XDF_RECORD_HELPER="$<TARGET_FILE:xdf_record_helper>")
+set_tests_properties(test_xdf test_session_log PROPERTIES ENVIRONMENT
+  "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:suppressions=${CMAKE_CURRENT_SOURCE_DIR}/libxdf.asan-suppressions")
+
 add_subdirectory(consumer)
 if(PRESENTPOSTURES_BUILD_FUZZERS)
   add_subdirectory(fuzz)
