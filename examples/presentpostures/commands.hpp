@@ -9,5 +9,6 @@
 namespace presentpostures::cli {
 
 void register_calibrate(CLI::App& app);
+void register_info(CLI::App& app);
 
 }  // namespace presentpostures::cli

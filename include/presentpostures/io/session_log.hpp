@@ -84,6 +84,16 @@ struct SessionEvent {
 
 enum class SessionStreamKind { watch, kinect_body, events, other };
 
+inline const char* to_string(SessionStreamKind kind) {
+  switch (kind) {
+    case SessionStreamKind::watch: return "watch";
+    case SessionStreamKind::kinect_body: return "kinect_body";
+    case SessionStreamKind::events: return "events";
+    case SessionStreamKind::other: return "other";
+  }
+  return "other";
+}
+
 struct SessionStream {
   std::uint32_t stream_id = 0;
   SessionStreamKind kind = SessionStreamKind::other;
@@ -109,6 +119,32 @@ inline std::optional<std::string_view> field(const XmlFields& fields, std::strin
 }
 
 }  // namespace detail
+
+/// Which of our stream kinds a stream header describes (by the
+/// <presentpostures_stream> element of its <desc> and its layout); anything
+/// else is `other`. Throws InputError (no position) for a watch stream
+/// without a valid sensor_id.
+inline SessionStream classify_session_stream(std::uint32_t stream_id, const XdfStreamInfo& info) {
+  SessionStream s;
+  s.stream_id = stream_id;
+  s.info = info;
+  const std::string_view kind = detail::field(info.desc, "presentpostures_stream").value_or("");
+  const auto numeric = [&](std::uint32_t channels) {
+    return info.format == XdfFormat::double64 && info.channel_count == channels;
+  };
+  if (kind == "watch" && numeric(watch_channel_count)) {
+    s.kind = SessionStreamKind::watch;
+    s.source = std::string(detail::field(info.desc, "source").value_or(""));
+    const auto id = detail::parse_uint_text(detail::field(info.desc, "sensor_id").value_or(""));
+    if (!id || *id > 0xFFFFFFFFu) throw InputError({}, "watch stream without a valid sensor_id");
+    s.sensor_id = static_cast<std::uint32_t>(*id);
+  } else if (kind == "kinect_body" && numeric(kinect_channel_count)) {
+    s.kind = SessionStreamKind::kinect_body;
+  } else if (kind == "events" && info.format == XdfFormat::string && info.channel_count == 1) {
+    s.kind = SessionStreamKind::events;
+  }
+  return s;
+}
 
 /// Writes a session log. Streams are created on first use: one per watch
 /// (source, sensor_id), one for Kinect bodies, and the event stream at once.
@@ -281,27 +317,11 @@ class SessionLogReader {
   }
 
   void classify(const XdfChunk& chunk) {
-    SessionStream s;
-    s.stream_id = chunk.stream_id;
-    s.info = *chunk.stream;
-    const std::string_view kind = detail::field(s.info.desc, "presentpostures_stream").value_or("");
-    const auto numeric = [&](std::uint32_t channels) {
-      return s.info.format == XdfFormat::double64 && s.info.channel_count == channels;
-    };
-    if (kind == "watch" && numeric(watch_channel_count)) {
-      s.kind = SessionStreamKind::watch;
-      s.source = std::string(detail::field(s.info.desc, "source").value_or(""));
-      const auto id = detail::parse_uint_text(detail::field(s.info.desc, "sensor_id").value_or(""));
-      if (!id || *id > 0xFFFFFFFFu)
-        throw InputError({reader_.source(), std::nullopt, std::nullopt, chunk.offset},
-                         "watch stream without a valid sensor_id");
-      s.sensor_id = static_cast<std::uint32_t>(*id);
-    } else if (kind == "kinect_body" && numeric(kinect_channel_count)) {
-      s.kind = SessionStreamKind::kinect_body;
-    } else if (kind == "events" && s.info.format == XdfFormat::string && s.info.channel_count == 1) {
-      s.kind = SessionStreamKind::events;
+    try {
+      streams_[chunk.stream_id] = classify_session_stream(chunk.stream_id, *chunk.stream);
+    } catch (const InputError& e) {
+      throw InputError({reader_.source(), std::nullopt, std::nullopt, chunk.offset}, e.problem());
     }
-    streams_[chunk.stream_id] = std::move(s);
   }
 
   template <typename Int>

@@ -1,0 +1,382 @@
+// presentpostures info SESSION.xdf [--gap-ms G] [--json]
+//
+// Summarises a session log (or any XDF file) in one streaming pass with
+// memory bounded per stream: the file's state (chunks, clean end or where a
+// truncated file stops, footers), per stream the sample count, duration,
+// rate and receive-time gaps, for watch and Kinect streams the sensor clock
+// (loss from sensor time stamp steps, backwards steps, restarts, and the
+// clock diagnostics below), ClockOffset chunks, and every event. Text on
+// stdout, or one JSON object with --json. A file corrupt in the middle
+// prints what was read before the problem, then fails with the byte offset.
+//
+// Clock diagnostics, per restart segment of a sensor clock: delay_n =
+// t_receive,n - t_timestamp,n; the paper's eq. (3) start time is the minimum
+// delay. The spread above it (mean, max) shows the network jitter, and the
+// skew in ppm is the least-squares slope of the per-10-s-window minimum
+// delays against sensor time (a lower-envelope estimate; needs 3 windows).
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <limits>
+#include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <presentpostures/io/session_log.hpp>
+#include <string>
+#include <vector>
+
+#include "commands.hpp"
+
+namespace presentpostures::cli {
+namespace {
+
+struct InfoOptions {
+  std::string input;
+  double gap_ms = 100.0;
+  bool json = false;
+};
+
+constexpr std::int64_t skew_window_ns = 10'000'000'000;
+constexpr std::size_t max_segments_kept = 32;
+
+/// Statistics of one restart segment of a sensor clock.
+struct Segment {
+  std::uint64_t first_sample = 0;
+  std::uint64_t samples = 0;
+  std::int64_t min_delay_ns = std::numeric_limits<std::int64_t>::max();
+  std::int64_t max_delay_ns = std::numeric_limits<std::int64_t>::min();
+  long double delay_sum_ns = 0;
+  // Lower envelope: the minimum delay of each 10-s window of sensor time.
+  std::int64_t window_start_ns = 0;
+  std::vector<std::pair<std::int64_t, std::int64_t>> window_minima;  // (sensor time, delay)
+
+  void add(std::int64_t sensor_ns, std::int64_t delay_ns) {
+    if (samples == 0) window_start_ns = sensor_ns;
+    ++samples;
+    min_delay_ns = std::min(min_delay_ns, delay_ns);
+    max_delay_ns = std::max(max_delay_ns, delay_ns);
+    delay_sum_ns += static_cast<long double>(delay_ns);
+    const std::int64_t window = (sensor_ns - window_start_ns) / skew_window_ns;
+    if (window_minima.empty() || window > (window_minima.back().first - window_start_ns) / skew_window_ns)
+      window_minima.emplace_back(sensor_ns, delay_ns);
+    else if (delay_ns < window_minima.back().second)
+      window_minima.back() = {sensor_ns, delay_ns};
+  }
+
+  std::optional<double> skew_ppm() const {
+    if (window_minima.size() < 3) return std::nullopt;
+    long double mx = 0, my = 0;
+    for (const auto& [x, y] : window_minima) {
+      mx += static_cast<long double>(x);
+      my += static_cast<long double>(y);
+    }
+    const auto n = static_cast<long double>(window_minima.size());
+    mx /= n;
+    my /= n;
+    long double sxy = 0, sxx = 0;
+    for (const auto& [x, y] : window_minima) {
+      sxy += (static_cast<long double>(x) - mx) * (static_cast<long double>(y) - my);
+      sxx += (static_cast<long double>(x) - mx) * (static_cast<long double>(x) - mx);
+    }
+    if (sxx <= 0) return std::nullopt;
+    return static_cast<double>(sxy / sxx * 1e6L);
+  }
+};
+
+struct StreamStats {
+  io::SessionStream stream;
+  std::uint64_t samples = 0;
+  std::uint64_t chunks = 0;
+  double first_s = 0, last_s = 0;
+  double max_gap_s = 0;
+  std::uint64_t gaps_over = 0;
+  std::uint64_t receive_backwards = 0;
+  std::uint64_t clock_offsets = 0;
+  std::optional<double> last_clock_offset;
+  bool footer = false;
+  std::optional<std::string> inexact_time_stamps;
+
+  // Sensor clock (watch: timestamp_ms, Kinect: RelativeTime).
+  bool has_sensor_clock = false;
+  std::optional<std::int64_t> last_sensor_ns;
+  std::uint64_t sensor_backwards = 0;
+  std::uint64_t sensor_repeats = 0;
+  std::vector<std::int64_t> first_steps;  ///< the first positive steps, to find the period
+  std::int64_t period_ns = 0;
+  std::uint64_t lost = 0;
+  std::uint64_t segment_count = 0;
+  std::vector<Segment> segments;
+
+  void add_step(std::int64_t step) {
+    if (period_ns == 0) {
+      first_steps.push_back(step);
+      if (first_steps.size() == 64) settle_period();
+      return;
+    }
+    lost += missing(step);
+  }
+  void settle_period() {
+    if (period_ns != 0 || first_steps.empty()) return;
+    std::vector<std::int64_t> sorted = first_steps;
+    std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2),
+                     sorted.end());
+    period_ns = sorted[sorted.size() / 2];
+    for (const std::int64_t step : first_steps) lost += missing(step);
+    first_steps.clear();
+  }
+  std::uint64_t missing(std::int64_t step) const {
+    const auto periods = std::llround(static_cast<double>(step) / static_cast<double>(period_ns));
+    return periods > 1 ? static_cast<std::uint64_t>(periods - 1) : 0;
+  }
+
+  void add_sensor_time(std::int64_t sensor_ns, std::int64_t receive_ns) {
+    has_sensor_clock = true;
+    // A step back of more than a second is a restart (or a uint32 wrap);
+    // a smaller one is reordering.
+    const bool restart = last_sensor_ns && sensor_ns < *last_sensor_ns - 1'000'000'000;
+    if (!last_sensor_ns || restart) {
+      ++segment_count;
+      if (segments.size() < max_segments_kept) {
+        Segment segment;
+        segment.first_sample = samples - 1;
+        segments.push_back(segment);
+      }
+    } else if (sensor_ns < *last_sensor_ns) {
+      ++sensor_backwards;
+    } else if (sensor_ns == *last_sensor_ns) {
+      ++sensor_repeats;
+    } else {
+      add_step(sensor_ns - *last_sensor_ns);
+    }
+    if (segment_count <= max_segments_kept) segments.back().add(sensor_ns, receive_ns - sensor_ns);
+    last_sensor_ns = sensor_ns;
+  }
+};
+
+std::string kind_layout(const io::SessionStream& s) {
+  return std::string(io::to_string(s.kind)) + ", " + std::string(io::xdf_format_name(s.info.format)) + " x" +
+         std::to_string(s.info.channel_count);
+}
+
+/// The file's state in words: clean, truncated (where), or corrupt (where, why).
+std::string end_state(const io::XdfReader& reader, const std::optional<InputError>& error) {
+  if (error)
+    return "CORRUPT: " + error->problem() + " at byte " +
+           std::to_string(error->position().byte_offset.value_or(0)) +
+           "; the report covers the chunks before it";
+  if (reader.end() == io::XdfEnd::truncated)
+    return "TRUNCATED: the last " + std::to_string(reader.file_size() - reader.stopped_at()) +
+           " bytes (from byte " + std::to_string(reader.stopped_at()) + ") are an incomplete chunk";
+  return "ends cleanly at byte " + std::to_string(reader.stopped_at());
+}
+
+void print_text(const std::string& path, const io::XdfReader& reader, const std::optional<InputError>& error,
+                std::uint64_t chunks, const std::map<std::uint32_t, StreamStats>& stats,
+                const std::vector<std::pair<double, std::string>>& events, double origin_s,
+                const InfoOptions& options) {
+  std::printf("%s: %llu bytes, %llu chunks, ", path.c_str(),
+              static_cast<unsigned long long>(reader.file_size()), static_cast<unsigned long long>(chunks));
+  std::size_t footers = 0;
+  for (const auto& [id, s] : stats) footers += s.footer ? 1 : 0;
+  std::printf("%s", end_state(reader, error).c_str());
+  std::printf("; %zu of %zu stream footers%s\n", footers, stats.size(),
+              footers < stats.size() ? " (recording did not finish: crash or kill)" : "");
+  for (const auto& [name, text] : reader.file_header_fields())
+    std::printf("  header %s: %s\n", name.c_str(), text.c_str());
+  for (const auto& [id, s] : stats) {
+    const double duration = s.last_s - s.first_s;
+    std::printf("stream %u \"%s\" (%s): %llu samples in %llu chunks", id, s.stream.info.name.c_str(),
+                kind_layout(s.stream).c_str(), static_cast<unsigned long long>(s.samples),
+                static_cast<unsigned long long>(s.chunks));
+    if (s.samples > 0)
+      std::printf(", %.3f .. %.3f s (%.3f s)", s.first_s - origin_s, s.last_s - origin_s, duration);
+    if (s.samples > 1 && duration > 0)
+      std::printf(", %.2f samples/s", static_cast<double>(s.samples - 1) / duration);
+    if (s.stream.info.nominal_srate > 0) std::printf(", nominal %.6g Hz", s.stream.info.nominal_srate);
+    std::printf("\n");
+    if (s.stream.kind != io::SessionStreamKind::events && s.samples > 1)
+      std::printf("  receive gaps: max %.3f ms, %llu over %.6g ms, %llu backwards\n", s.max_gap_s * 1e3,
+                  static_cast<unsigned long long>(s.gaps_over), options.gap_ms,
+                  static_cast<unsigned long long>(s.receive_backwards));
+    if (s.has_sensor_clock) {
+      std::printf(
+          "  sensor clock: period %.3f ms, lost %llu (%.2f%%), backwards %llu, repeated %llu, segments "
+          "%llu\n",
+          static_cast<double>(s.period_ns) * 1e-6, static_cast<unsigned long long>(s.lost),
+          s.samples + s.lost > 0
+              ? 100.0 * static_cast<double>(s.lost) / static_cast<double>(s.samples + s.lost)
+              : 0.0,
+          static_cast<unsigned long long>(s.sensor_backwards),
+          static_cast<unsigned long long>(s.sensor_repeats),
+          static_cast<unsigned long long>(s.segment_count));
+      for (std::size_t k = 0; k < s.segments.size(); ++k) {
+        const Segment& g = s.segments[k];
+        const double mean_above = static_cast<double>(g.delay_sum_ns / static_cast<long double>(g.samples)) -
+                                  static_cast<double>(g.min_delay_ns);
+        const auto skew = g.skew_ppm();
+        std::printf(
+            "  clock segment %zu (from sample %llu, %llu samples): eq.3 start %.6f ms, delay above it mean "
+            "%.3f ms max %.3f ms, skew %s\n",
+            k, static_cast<unsigned long long>(g.first_sample), static_cast<unsigned long long>(g.samples),
+            static_cast<double>(g.min_delay_ns) * 1e-6, mean_above * 1e-6,
+            static_cast<double>(g.max_delay_ns - g.min_delay_ns) * 1e-6,
+            skew ? (std::to_string(*skew) + " ppm").c_str() : "n/a (< 3 windows of 10 s)");
+      }
+    }
+    if (s.clock_offsets > 0)
+      std::printf("  %llu ClockOffset chunks, last offset %.9g s\n",
+                  static_cast<unsigned long long>(s.clock_offsets), *s.last_clock_offset);
+    if (s.inexact_time_stamps)
+      std::printf("  time stamps not exact to the ns: %s\n", s.inexact_time_stamps->c_str());
+  }
+  std::printf("events: %zu\n", events.size());
+  for (const auto& [t, json] : events) std::printf("  %+.6f s  %s\n", t - origin_s, json.c_str());
+}
+
+nlohmann::json to_json(const std::string& path, const io::XdfReader& reader,
+                       const std::optional<InputError>& error, std::uint64_t chunks,
+                       const std::map<std::uint32_t, StreamStats>& stats,
+                       const std::vector<std::pair<double, std::string>>& events, double origin_s) {
+  nlohmann::json j;
+  j["file"] = path;
+  j["bytes"] = reader.file_size();
+  j["chunks"] = chunks;
+  j["end"] = error ? "corrupt" : (reader.end() == io::XdfEnd::truncated ? "truncated" : "clean");
+  j["stopped_at"] = error ? error->position().byte_offset.value_or(0) : reader.stopped_at();
+  if (error) j["error"] = error->problem();
+  j["origin_s"] = origin_s;
+  for (const auto& [name, text] : reader.file_header_fields()) j["header"][name] = text;
+  j["streams"] = nlohmann::json::array();
+  for (const auto& [id, s] : stats) {
+    nlohmann::json js{{"stream_id", id},
+                      {"name", s.stream.info.name},
+                      {"kind", io::to_string(s.stream.kind)},
+                      {"format", io::xdf_format_name(s.stream.info.format)},
+                      {"channels", s.stream.info.channel_count},
+                      {"nominal_srate", s.stream.info.nominal_srate},
+                      {"samples", s.samples},
+                      {"chunks", s.chunks},
+                      {"footer", s.footer},
+                      {"max_gap_ms", s.max_gap_s * 1e3},
+                      {"gaps_over_threshold", s.gaps_over},
+                      {"clock_offsets", s.clock_offsets}};
+    if (s.samples > 0) {
+      js["first_s"] = s.first_s - origin_s;
+      js["last_s"] = s.last_s - origin_s;
+    }
+    if (s.stream.kind == io::SessionStreamKind::watch) {
+      js["source"] = s.stream.source;
+      js["sensor_id"] = s.stream.sensor_id;
+    }
+    if (s.has_sensor_clock) {
+      js["period_ms"] = static_cast<double>(s.period_ns) * 1e-6;
+      js["lost"] = s.lost;
+      js["sensor_backwards"] = s.sensor_backwards;
+      js["segments"] = nlohmann::json::array();
+      for (const Segment& g : s.segments) {
+        nlohmann::json jg{
+            {"first_sample", g.first_sample},
+            {"samples", g.samples},
+            {"start_ms", static_cast<double>(g.min_delay_ns) * 1e-6},
+            {"max_delay_above_start_ms", static_cast<double>(g.max_delay_ns - g.min_delay_ns) * 1e-6}};
+        if (const auto skew = g.skew_ppm()) jg["skew_ppm"] = *skew;
+        js["segments"].push_back(jg);
+      }
+    }
+    j["streams"].push_back(js);
+  }
+  j["events"] = nlohmann::json::array();
+  for (const auto& [t, json] : events) j["events"].push_back({{"t_s", t - origin_s}, {"json", json}});
+  return j;
+}
+
+void run(const InfoOptions& options) {
+  std::ifstream file(options.input, std::ios::binary);
+  if (!file) throw InputError({options.input, std::nullopt, std::nullopt, std::nullopt}, "cannot open file");
+  io::XdfReader reader(file, options.input);
+  std::map<std::uint32_t, StreamStats> stats;
+  std::vector<std::pair<double, std::string>> events;
+  std::uint64_t chunks = 0;
+  double origin_s = std::numeric_limits<double>::infinity();
+  const double gap_s = options.gap_ms * 1e-3;
+  std::optional<InputError> error;
+  try {
+    while (const io::XdfChunk* chunk = reader.next()) {
+      ++chunks;
+      if (chunk->tag == io::XdfTag::stream_header) {
+        try {
+          stats[chunk->stream_id].stream = io::classify_session_stream(chunk->stream_id, *chunk->stream);
+        } catch (const InputError& e) {
+          throw InputError({options.input, std::nullopt, std::nullopt, chunk->offset}, e.problem());
+        }
+      } else if (chunk->tag == io::XdfTag::stream_footer) {
+        StreamStats& s = stats[chunk->stream_id];
+        s.footer = true;
+        for (const auto& [name, text] : chunk->fields)
+          if (name == "inexact_time_stamps" && text != "0") s.inexact_time_stamps = text;
+      } else if (chunk->tag == io::XdfTag::clock_offset) {
+        StreamStats& s = stats[chunk->stream_id];
+        ++s.clock_offsets;
+        s.last_clock_offset = chunk->offset_value;
+      } else if (chunk->tag == io::XdfTag::samples) {
+        StreamStats& s = stats[chunk->stream_id];
+        ++s.chunks;
+        const std::uint32_t channels = s.stream.info.channel_count;
+        for (std::size_t i = 0; i < chunk->sample_count; ++i) {
+          const double t = chunk->timestamps[i];
+          if (s.samples == 0) {
+            s.first_s = t;
+          } else {
+            const double gap = t - s.last_s;
+            if (gap < 0) ++s.receive_backwards;
+            s.max_gap_s = std::max(s.max_gap_s, gap);
+            if (gap > gap_s) ++s.gaps_over;
+          }
+          s.last_s = t;
+          ++s.samples;
+          origin_s = std::min(origin_s, t);
+          const bool clocked = s.stream.kind == io::SessionStreamKind::watch ||
+                               s.stream.kind == io::SessionStreamKind::kinect_body;
+          if (clocked && std::isfinite(t) && std::fabs(t) < 9.2e9) {
+            const double sensor = chunk->values[i * channels];
+            const double unit_ns = s.stream.kind == io::SessionStreamKind::watch ? 1e6 : 100.0;
+            if (std::isfinite(sensor) && std::fabs(sensor * unit_ns) < 9.2e18)
+              s.add_sensor_time(static_cast<std::int64_t>(sensor * unit_ns), io::from_xdf_seconds(t).count());
+          }
+          if (s.stream.kind == io::SessionStreamKind::events) events.emplace_back(t, chunk->strings[i]);
+        }
+      }
+    }
+  } catch (const InputError& e) {
+    error = e;
+  }
+  for (auto& [id, s] : stats) s.settle_period();
+  if (!std::isfinite(origin_s)) origin_s = 0;
+  if (options.json)
+    std::cout << to_json(options.input, reader, error, chunks, stats, events, origin_s).dump(2) << '\n';
+  else
+    print_text(options.input, reader, error, chunks, stats, events, origin_s, options);
+  std::fflush(stdout);
+  if (error) throw *error;
+}
+
+}  // namespace
+
+void register_info(CLI::App& app) {
+  auto options = std::make_shared<InfoOptions>();
+  CLI::App* command = app.add_subcommand(
+      "info",
+      "Summarise a session log (XDF): streams, sample counts, durations, rates, gaps, clocks, events");
+  command->add_option("input", options->input, "SESSION.xdf")->required();
+  command->add_option("--gap-ms", options->gap_ms, "count receive gaps longer than this")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  command->add_flag("--json", options->json, "print one JSON object instead of text");
+  command->callback([options] { run(*options); });
+}
+
+}  // namespace presentpostures::cli
