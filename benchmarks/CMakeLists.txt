@@ -9,3 +9,4 @@ function(presentpostures_add_benchmark name)
 endfunction()
 
 presentpostures_add_benchmark(bench_calibration bench_calibration.cpp)
+presentpostures_add_benchmark(bench_resample bench_resample.cpp)

@@ -22,6 +22,8 @@ endfunction()
 presentpostures_add_test(test_quaternion test_quaternion.cpp)
 presentpostures_add_test(test_calibration test_calibration.cpp)
 presentpostures_add_test(test_csv test_csv.cpp)
+presentpostures_add_test(test_resample test_resample.cpp)
+presentpostures_add_test(test_clock test_clock.cpp)
 
 # Session log (XDF). libxdf is the independent reader the tests compare with.
 # It copies XML chunks as C strings without a terminator (reads past its

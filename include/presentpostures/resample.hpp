@@ -1,0 +1,744 @@
+#pragma once
+
+/// Fixed-frame resampling, paper eqs. (4)-(6).
+///
+/// - Eq. (4), t_data,n = t_start + t_timestamp,n, is clock.hpp's job: the
+///   times handed to this header are already on the common time scale.
+/// - Eq. (5), t_k = t_start_recording + k * t_frame: FrameGrid, exact integer
+///   nanoseconds. The frame time may be a rational number of nanoseconds
+///   (1e9/30 for 30 Hz); t_k = start + floor(k * numerator / denominator) is
+///   evaluated exactly, never by accumulating a rounded step.
+/// - Eq. (6), q_k = slerp(q_{n-1}, q_n, (t_k - t_{n-1}) / (t_n - t_{n-1}))
+///   with t_{n-1} <= t_k < t_n: per channel, shortest path, every sample put
+///   on its predecessor's hemisphere when it is added, computed by the
+///   branch-free SIMD kernel in detail/slerp_kernel.hpp (within 1e-12 rad of
+///   exact slerp for double, 2e-6 rad for float; tests/test_resample.cpp).
+///
+/// Edges, stated once for every entry point:
+/// - A frame at or after a channel's last sample time is only produced when
+///   it is exactly at that time (then it is the last sample, t = 1 of the
+///   last interval); later frames are FrameStatus::after_last. Frames before
+///   the first sample are before_first. Nothing is ever extrapolated.
+/// - Gap policy: by default every interval is interpolated, however long (the
+///   paper's behaviour). With GapPolicy::max_gap set, a frame whose bracketing
+///   samples are more than max_gap apart is FrameStatus::gap, unless it falls
+///   exactly on a sample time.
+/// - Frames that are not valid carry a NaN quaternion.
+/// - Output frames are unit and, per channel, on the hemisphere of the
+///   channel's previous valid output frame.
+///
+/// Streaming (StreamingResampler) and batch (resample, resample_channel)
+/// give bit-identical frames.
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cstddef>
+#include <cstdint>
+#include <deque>
+#include <limits>
+#include <numeric>
+#include <optional>
+#include <presentpostures/detail/slerp_kernel.hpp>
+#include <presentpostures/error.hpp>
+#include <presentpostures/quaternion.hpp>
+#include <presentpostures/time.hpp>
+#include <vector>
+
+namespace presentpostures {
+
+namespace detail {
+__extension__ typedef __int128 int128;
+
+inline std::int64_t floor_div(int128 numerator, int128 denominator) {
+  constexpr int128 small = std::numeric_limits<std::int64_t>::max();
+  if (numerator <= small && numerator >= -small && denominator <= small && denominator >= -small) {
+    // The common case in 64-bit arithmetic (a 128-bit division is a library call).
+    const auto n = static_cast<std::int64_t>(numerator);
+    const auto d = static_cast<std::int64_t>(denominator);
+    std::int64_t q = n / d;
+    if ((n % d != 0) && ((n < 0) != (d < 0))) --q;
+    return q;
+  }
+  int128 quotient = numerator / denominator;
+  if ((numerator % denominator != 0) && ((numerator < 0) != (denominator < 0))) --quotient;
+  PRESENTPOSTURES_ASSERT(quotient >= std::numeric_limits<std::int64_t>::min() &&
+                             quotient <= std::numeric_limits<std::int64_t>::max(),
+                         "frame index or time out of int64 range");
+  return static_cast<std::int64_t>(quotient);
+}
+inline std::int64_t ceil_div(int128 numerator, int128 denominator) {
+  return -floor_div(-numerator, denominator);
+}
+}  // namespace detail
+
+// ---------------------------------------------------------------------------
+// Eq. (5): the frame grid
+
+/// t_k = start + floor(k * period_numerator / period_denominator) nanoseconds,
+/// k any integer. The period is period_numerator / period_denominator ns > 0.
+class FrameGrid {
+ public:
+  /// A whole number of nanoseconds per frame.
+  FrameGrid(Nanoseconds start, Nanoseconds frame) : FrameGrid(start, frame.count(), 1) {}
+
+  /// A rational number of nanoseconds per frame (e.g. 1'000'000'000 / 30).
+  FrameGrid(Nanoseconds start, std::int64_t period_numerator_ns, std::int64_t period_denominator)
+      : start_(start) {
+    PRESENTPOSTURES_ASSERT(period_numerator_ns > 0 && period_denominator > 0,
+                           "frame period must be positive");
+    const std::int64_t divisor = std::gcd(period_numerator_ns, period_denominator);
+    numerator_ = period_numerator_ns / divisor;
+    denominator_ = period_denominator / divisor;
+  }
+
+  /// frames_per_second frames per second, starting at start.
+  static FrameGrid from_rate(Nanoseconds start, std::int64_t frames_per_second) {
+    return FrameGrid(start, 1'000'000'000, frames_per_second);
+  }
+
+  Nanoseconds start() const { return start_; }
+  std::int64_t period_numerator_ns() const { return numerator_; }
+  std::int64_t period_denominator() const { return denominator_; }
+
+  /// Eq. (5), exact.
+  Nanoseconds time(std::int64_t k) const {
+    return start_ + Nanoseconds(detail::floor_div(detail::int128(k) * numerator_, denominator_));
+  }
+  /// The smallest k with time(k) >= t.
+  std::int64_t first_at_or_after(Nanoseconds t) const {
+    const detail::int128 offset = detail::int128(t.count()) - start_.count();
+    return detail::ceil_div(offset * denominator_, numerator_);
+  }
+  /// The largest k with time(k) <= t.
+  std::int64_t last_at_or_before(Nanoseconds t) const {
+    const detail::int128 offset = detail::int128(t.count()) - start_.count();
+    return detail::floor_div((offset + 1) * denominator_ - 1, numerator_);
+  }
+
+  /// Walks t_k for k, k+1, ... with integer remainders: as exact as time(k), cheaper.
+  class Cursor {
+   public:
+    Cursor(const FrameGrid& grid, std::int64_t k) : k_(k), denominator_(grid.denominator_) {
+      const detail::int128 product = detail::int128(k) * grid.numerator_;
+      const std::int64_t quotient = detail::floor_div(product, grid.denominator_);
+      remainder_ = static_cast<std::int64_t>(product - detail::int128(quotient) * grid.denominator_);
+      time_ = grid.start_.count() + quotient;
+      step_quotient_ = grid.numerator_ / grid.denominator_;
+      step_remainder_ = grid.numerator_ % grid.denominator_;
+    }
+    std::int64_t index() const { return k_; }
+    Nanoseconds time() const { return Nanoseconds(time_); }
+    void next() {
+      ++k_;
+      time_ += step_quotient_;
+      remainder_ += step_remainder_;
+      if (remainder_ >= denominator_) {
+        remainder_ -= denominator_;
+        ++time_;
+      }
+    }
+
+   private:
+    std::int64_t k_;
+    std::int64_t denominator_;
+    std::int64_t remainder_ = 0;
+    std::int64_t time_ = 0;
+    std::int64_t step_quotient_ = 0;
+    std::int64_t step_remainder_ = 0;
+  };
+
+  Cursor cursor(std::int64_t k) const { return Cursor(*this, k); }
+
+ private:
+  Nanoseconds start_;
+  std::int64_t numerator_ = 1;
+  std::int64_t denominator_ = 1;
+};
+
+// ---------------------------------------------------------------------------
+// Policies and statuses
+
+/// What to do when the samples bracketing a frame are far apart.
+struct GapPolicy {
+  /// nullopt: interpolate across any gap (the paper's behaviour, default).
+  /// Otherwise frames whose bracketing samples are more than max_gap apart
+  /// are FrameStatus::gap.
+  std::optional<Nanoseconds> max_gap;
+
+  static GapPolicy interpolate_always() { return {}; }
+  static GapPolicy invalid_beyond(Nanoseconds max_gap) {
+    PRESENTPOSTURES_ASSERT(max_gap.count() >= 0, "max_gap must not be negative");
+    return {max_gap};
+  }
+};
+
+enum class FrameStatus : std::uint8_t {
+  valid,         ///< interpolated by eq. (6), or exactly a sample
+  before_first,  ///< before the channel's first sample (never extrapolated)
+  after_last,    ///< after the channel's last sample (never extrapolated)
+  gap,           ///< bracketing samples further apart than GapPolicy::max_gap
+  no_samples,    ///< the channel ended without any sample
+  missing,       ///< streaming only: emitted before this channel caught up (max_pending_frames)
+};
+
+inline const char* to_string(FrameStatus status) {
+  switch (status) {
+    case FrameStatus::valid: return "valid";
+    case FrameStatus::before_first: return "before_first";
+    case FrameStatus::after_last: return "after_last";
+    case FrameStatus::gap: return "gap";
+    case FrameStatus::no_samples: return "no_samples";
+    case FrameStatus::missing: return "missing";
+  }
+  return "unknown";
+}
+
+/// What happened to a sample handed to OrientationSeries or StreamingResampler.
+enum class SampleStatus : std::uint8_t {
+  accepted,
+  not_finite,      ///< a NaN or infinite component: dropped, counted
+  zero,            ///< a zero quaternion: dropped, counted
+  duplicate_time,  ///< same time as the previous sample: dropped, counted
+  out_of_order,    ///< earlier than the previous sample: dropped, counted
+};
+
+inline const char* to_string(SampleStatus status) {
+  switch (status) {
+    case SampleStatus::accepted: return "accepted";
+    case SampleStatus::not_finite: return "NaN or infinite quaternion";
+    case SampleStatus::zero: return "zero quaternion";
+    case SampleStatus::duplicate_time: return "duplicate time";
+    case SampleStatus::out_of_order: return "time earlier than the previous sample";
+  }
+  return "unknown";
+}
+
+/// Counts of the samples a channel refused.
+struct SampleCounts {
+  std::size_t accepted = 0;
+  std::size_t not_finite = 0;
+  std::size_t zero = 0;
+  std::size_t duplicate_time = 0;
+  std::size_t out_of_order = 0;
+
+  void count(SampleStatus status) {
+    switch (status) {
+      case SampleStatus::accepted: ++accepted; break;
+      case SampleStatus::not_finite: ++not_finite; break;
+      case SampleStatus::zero: ++zero; break;
+      case SampleStatus::duplicate_time: ++duplicate_time; break;
+      case SampleStatus::out_of_order: ++out_of_order; break;
+    }
+  }
+  std::size_t refused() const { return not_finite + zero + duplicate_time + out_of_order; }
+};
+
+namespace detail {
+/// The one place a sample is checked, normalised and put on the previous
+/// sample's hemisphere, shared by OrientationSeries and StreamingResampler.
+template <class Scalar>
+SampleStatus admit_sample(Nanoseconds t, const Quaternion<Scalar>& q, const Nanoseconds* previous_time,
+                          const Quaternion<Scalar>* previous_q, Quaternion<Scalar>& admitted) {
+  switch (check_quaternion(q)) {
+    case QuaternionProblem::not_finite: return SampleStatus::not_finite;
+    case QuaternionProblem::zero: return SampleStatus::zero;
+    case QuaternionProblem::none: break;
+  }
+  if (previous_time != nullptr) {
+    if (t == *previous_time) return SampleStatus::duplicate_time;
+    if (t < *previous_time) return SampleStatus::out_of_order;
+  }
+  const auto unit = safe_normalized(q);
+  if (!unit) return SampleStatus::zero;
+  admitted = previous_q != nullptr ? aligned_to(*unit, *previous_q) : *unit;
+  return SampleStatus::accepted;
+}
+
+template <class Scalar>
+Quaternion<Scalar> nan_quaternion() {
+  const Scalar nan = std::numeric_limits<Scalar>::quiet_NaN();
+  return Quaternion<Scalar>(nan, nan, nan, nan);
+}
+
+template <class Scalar>
+void set_lane(SlerpBlock<Scalar>& block, int lane, const Quaternion<Scalar>& a, const Quaternion<Scalar>& b,
+              std::int64_t t_numerator, std::int64_t t_denominator) {
+  block.aw(lane) = a.w();
+  block.ax(lane) = a.x();
+  block.ay(lane) = a.y();
+  block.az(lane) = a.z();
+  block.bw(lane) = b.w();
+  block.bx(lane) = b.x();
+  block.by(lane) = b.y();
+  block.bz(lane) = b.z();
+  block.t_numerator(lane) = static_cast<Scalar>(t_numerator);
+  block.t_denominator(lane) = static_cast<Scalar>(t_denominator);
+}
+
+template <class Scalar>
+Quaternion<Scalar> lane_result(const SlerpBlock<Scalar>& block, int lane) {
+  return Quaternion<Scalar>(block.qw(lane), block.qx(lane), block.qy(lane), block.qz(lane));
+}
+
+/// Collects (a, b, t) jobs for the SIMD kernel and writes each result to its
+/// destination when the block is full or flushed.
+template <class Scalar>
+class SlerpBatcher {
+ public:
+  using Block = SlerpBlock<Scalar>;
+  static constexpr int lanes = Block::lanes;
+
+  SlerpBatcher() { block_.clear(); }
+
+  void add(const Quaternion<Scalar>& a, const Quaternion<Scalar>& b, std::int64_t t_numerator,
+           std::int64_t t_denominator, Quaternion<Scalar>* destination) {
+    set_lane(block_, used_, a, b, t_numerator, t_denominator);
+    destinations_[used_] = destination;
+    if (++used_ == lanes) flush();
+  }
+
+  void flush() {
+    if (used_ == 0) return;
+    slerp_block(block_);
+    for (int i = 0; i < used_; ++i) *destinations_[i] = lane_result(block_, i);
+    // Stale inputs in unused lanes are valid unit pairs, so they cannot produce NaN.
+    used_ = 0;
+  }
+
+  bool empty() const { return used_ == 0; }
+
+ private:
+  Block block_;
+  Quaternion<Scalar>* destinations_[lanes] = {};
+  int used_ = 0;
+};
+
+/// Advances n to the first sample with time > t (n only ever grows: frames
+/// come in time order). Two branch-free steps first, because the number of
+/// samples between frames is a coin toss that defeats branch prediction;
+/// the loop then finishes the rare remainder.
+inline void advance_bracket(const Nanoseconds* times, std::size_t count, std::size_t& n, std::int64_t t) {
+  if (n + 2 < count) {
+    n += static_cast<std::size_t>(times[n].count() <= t);
+    n += static_cast<std::size_t>(times[n].count() <= t);
+  }
+  while (n < count && times[n].count() <= t) ++n;
+}
+
+/// Output hemisphere continuity: q on last_valid's hemisphere, then remembered.
+template <class Scalar>
+void continue_hemisphere(Quaternion<Scalar>& q, std::optional<Quaternion<Scalar>>& last_valid) {
+  if (last_valid) q = aligned_to(q, *last_valid);
+  last_valid = q;
+}
+}  // namespace detail
+
+// ---------------------------------------------------------------------------
+// Samples of one channel
+
+/// One channel's samples on the common time scale: strictly increasing
+/// times, unit quaternions, each on its predecessor's hemisphere. push()
+/// refuses (and counts) anything else instead of mixing it in.
+template <class Scalar>
+class OrientationSeries {
+ public:
+  SampleStatus push(Nanoseconds t, const Quaternion<Scalar>& q) {
+    Quaternion<Scalar> admitted;
+    const bool has_previous = !times_.empty();
+    const SampleStatus status = detail::admit_sample(t, q, has_previous ? &times_.back() : nullptr,
+                                                     has_previous ? &samples_.back() : nullptr, admitted);
+    counts_.count(status);
+    if (status == SampleStatus::accepted) {
+      times_.push_back(t);
+      samples_.push_back(admitted);
+    }
+    return status;
+  }
+
+  void reserve(std::size_t n) {
+    times_.reserve(n);
+    samples_.reserve(n);
+  }
+
+  std::size_t size() const { return times_.size(); }
+  bool empty() const { return times_.empty(); }
+  const std::vector<Nanoseconds>& times() const { return times_; }
+  const std::vector<Quaternion<Scalar>>& samples() const { return samples_; }
+  const SampleCounts& counts() const { return counts_; }
+
+ private:
+  std::vector<Nanoseconds> times_;
+  std::vector<Quaternion<Scalar>> samples_;
+  SampleCounts counts_;
+};
+
+using OrientationSeriesd = OrientationSeries<double>;
+using OrientationSeriesf = OrientationSeries<float>;
+
+// ---------------------------------------------------------------------------
+// Batch resampling
+
+/// Eq. (6) for frames first_frame .. first_frame + frame_count - 1 of `grid`
+/// from one channel's samples, written to out[i * out_stride] and
+/// status[i * out_stride].
+///
+/// Preconditions: sample times strictly increasing, samples unit. Samples
+/// need not be on one hemisphere (each interval is aligned locally), but
+/// OrientationSeries keeps them so, which makes the output signs identical to
+/// StreamingResampler's.
+template <class Scalar>
+void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size_t frame_count,
+                      const Nanoseconds* times, const Quaternion<Scalar>* samples, std::size_t sample_count,
+                      const GapPolicy& gap, Quaternion<Scalar>* out, FrameStatus* status,
+                      std::size_t out_stride = 1) {
+  using Block = detail::SlerpBlock<Scalar>;
+  constexpr int lanes = Block::lanes;
+  // Frames are staged a whole batch of blocks ahead of the kernel, so its
+  // vector loads never wait on the scalar stores that filled them.
+  constexpr int blocks = 16;
+  constexpr int batch = blocks * lanes;
+  const Quaternion<Scalar> nan = detail::nan_quaternion<Scalar>();
+  const std::int64_t max_gap = gap.max_gap ? gap.max_gap->count() : std::numeric_limits<std::int64_t>::max();
+  std::vector<Block> staged(blocks);
+  for (Block& block : staged) block.clear();
+  int job_of[batch];  // kernel job of each frame of the batch, -1 if none
+  std::optional<Quaternion<Scalar>> last_valid;
+  std::size_t n = 0;  // first sample with time > t_k
+  auto cursor = grid.cursor(first_frame);
+  for (std::size_t base = 0; base < frame_count; base += batch) {
+    const int count = static_cast<int>(std::min<std::size_t>(batch, frame_count - base));
+    int jobs = 0;
+    const auto add_job = [&](int i, const Quaternion<Scalar>& a, const Quaternion<Scalar>& b,
+                             std::int64_t numerator, std::int64_t denominator) {
+      detail::set_lane(staged[static_cast<std::size_t>(jobs / lanes)], jobs % lanes, a, b, numerator,
+                       denominator);
+      job_of[i] = jobs++;
+    };
+    for (int i = 0; i < count; ++i, cursor.next()) {
+      const std::size_t frame = (base + static_cast<std::size_t>(i)) * out_stride;
+      const std::int64_t t = cursor.time().count();
+      detail::advance_bracket(times, sample_count, n, t);
+      job_of[i] = -1;
+      if (n > 0 && n < sample_count) {
+        const std::int64_t t0 = times[n - 1].count();
+        const std::int64_t span = times[n].count() - t0;
+        PRESENTPOSTURES_ASSERT(span > 0, "resample_channel: sample times must increase");
+        if (span <= max_gap || t == t0) {
+          status[frame] = FrameStatus::valid;
+          add_job(i, samples[n - 1], samples[n], t - t0, span);
+        } else {
+          status[frame] = FrameStatus::gap;
+          out[frame] = nan;
+        }
+      } else if (sample_count == 0) {
+        status[frame] = FrameStatus::no_samples;
+        out[frame] = nan;
+      } else if (n == 0 || t != times[n - 1].count()) {
+        status[frame] = n == 0 ? FrameStatus::before_first : FrameStatus::after_last;
+        out[frame] = nan;
+      } else if (n == 1) {  // exactly the only sample
+        status[frame] = FrameStatus::valid;
+        out[frame] = samples[0];
+      } else {  // exactly the last sample: t = 1 of the last interval
+        status[frame] = FrameStatus::valid;
+        const std::int64_t span = times[n - 1].count() - times[n - 2].count();
+        PRESENTPOSTURES_ASSERT(span > 0, "resample_channel: sample times must increase");
+        add_job(i, samples[n - 2], samples[n - 1], span, span);
+      }
+    }
+    for (int block = 0; block * lanes < jobs; ++block)
+      detail::slerp_block(staged[static_cast<std::size_t>(block)]);
+    for (int i = 0; i < count; ++i) {
+      const std::size_t frame = (base + static_cast<std::size_t>(i)) * out_stride;
+      if (status[frame] != FrameStatus::valid) continue;
+      if (job_of[i] >= 0)
+        out[frame] =
+            detail::lane_result(staged[static_cast<std::size_t>(job_of[i] / lanes)], job_of[i] % lanes);
+      detail::continue_hemisphere(out[frame], last_valid);
+    }
+  }
+}
+
+/// Frames of several channels on one grid, frame-major:
+/// q[frame * channel_count + channel].
+template <class Scalar>
+struct ResampledFrames {
+  std::int64_t first_frame = 0;
+  std::size_t frame_count = 0;
+  std::size_t channel_count = 0;
+  std::vector<Quaternion<Scalar>> q;
+  std::vector<FrameStatus> status;
+
+  Nanoseconds time(const FrameGrid& grid, std::size_t frame) const {
+    return grid.time(first_frame + static_cast<std::int64_t>(frame));
+  }
+  const Quaternion<Scalar>& at(std::size_t frame, std::size_t channel) const {
+    return q[frame * channel_count + channel];
+  }
+  FrameStatus status_at(std::size_t frame, std::size_t channel) const {
+    return status[frame * channel_count + channel];
+  }
+};
+
+/// The last frame index a set of channels determines: the last frame at or
+/// before the latest last sample. nullopt when no channel has a sample.
+template <class Scalar>
+std::optional<std::int64_t> last_frame(const FrameGrid& grid,
+                                       const std::vector<OrientationSeries<Scalar>>& channels) {
+  std::optional<Nanoseconds> latest;
+  for (const auto& channel : channels)
+    if (!channel.empty())
+      latest = latest ? std::max(*latest, channel.times().back()) : channel.times().back();
+  if (!latest) return std::nullopt;
+  return grid.last_at_or_before(*latest);
+}
+
+/// Multi-rate, multi-channel batch resampling of frames first_frame ..
+/// first_frame + frame_count - 1.
+template <class Scalar>
+ResampledFrames<Scalar> resample(const FrameGrid& grid,
+                                 const std::vector<OrientationSeries<Scalar>>& channels,
+                                 std::int64_t first_frame, std::size_t frame_count,
+                                 const GapPolicy& gap = GapPolicy::interpolate_always()) {
+  ResampledFrames<Scalar> result;
+  result.first_frame = first_frame;
+  result.frame_count = frame_count;
+  result.channel_count = channels.size();
+  result.q.resize(frame_count * channels.size());
+  result.status.resize(frame_count * channels.size());
+  for (std::size_t c = 0; c < channels.size(); ++c)
+    resample_channel(grid, first_frame, frame_count, channels[c].times().data(), channels[c].samples().data(),
+                     channels[c].size(), gap, result.q.data() + c, result.status.data() + c, channels.size());
+  return result;
+}
+
+/// The frames a StreamingResampler starting at first_frame emits once every
+/// channel is closed: first_frame .. last_frame(grid, channels).
+template <class Scalar>
+ResampledFrames<Scalar> resample(const FrameGrid& grid,
+                                 const std::vector<OrientationSeries<Scalar>>& channels,
+                                 std::int64_t first_frame = 0,
+                                 const GapPolicy& gap = GapPolicy::interpolate_always()) {
+  const auto last = last_frame(grid, channels);
+  const std::size_t count =
+      last && *last >= first_frame ? static_cast<std::size_t>(*last - first_frame + 1) : 0;
+  return resample(grid, channels, first_frame, count, gap);
+}
+
+// ---------------------------------------------------------------------------
+// Streaming resampling
+
+/// One emitted frame of every channel.
+template <class Scalar>
+struct Frame {
+  std::int64_t index = 0;
+  Nanoseconds time{};
+  std::vector<Quaternion<Scalar>> q;  ///< per channel; NaN unless status is valid
+  std::vector<FrameStatus> status;
+};
+
+/// Push samples as they arrive (per channel, in time order), pull frames as
+/// soon as every channel has determined them. State per channel is O(1) (its
+/// last two samples); frames wait in a queue only while a slower channel has
+/// not reached them, at most max_pending_frames of them (then the laggard is
+/// marked FrameStatus::missing for the oldest frame), plus frames ready but
+/// not yet pulled. Interpolation work is batched through the SIMD kernel and
+/// done at the latest when pull() needs it. Frames equal resample()'s
+/// bit for bit (for channels with no `missing` frames).
+template <class Scalar>
+class StreamingResampler {
+ public:
+  struct Options {
+    GapPolicy gap;
+    std::int64_t first_frame = 0;
+    std::size_t max_pending_frames = 1 << 16;
+  };
+
+  StreamingResampler(FrameGrid grid, std::size_t channel_count, Options options = {})
+      : grid_(grid), options_(options), channels_(channel_count), next_emit_(options.first_frame) {
+    PRESENTPOSTURES_ASSERT(channel_count > 0, "StreamingResampler needs at least one channel");
+    PRESENTPOSTURES_ASSERT(options.max_pending_frames > 0, "max_pending_frames must be positive");
+    for (auto& channel : channels_) channel.next_frame = options.first_frame;
+  }
+
+  std::size_t channel_count() const { return channels_.size(); }
+  const FrameGrid& grid() const { return grid_; }
+
+  /// Adds a sample of `channel` at common time t. Refused samples (NaN,
+  /// zero, duplicate or earlier time, or a closed channel's) are counted
+  /// and returned, never mixed in.
+  SampleStatus push(std::size_t channel_index, Nanoseconds t, const Quaternion<Scalar>& q) {
+    PRESENTPOSTURES_ASSERT(channel_index < channels_.size(), "channel index out of range");
+    Channel& channel = channels_[channel_index];
+    PRESENTPOSTURES_ASSERT(!channel.closed, "push() after close()");
+    Quaternion<Scalar> admitted;
+    const SampleStatus status = detail::admit_sample(t, q, channel.count > 0 ? &channel.last_t : nullptr,
+                                                     channel.count > 0 ? &channel.last_q : nullptr, admitted);
+    channel.counts.count(status);
+    if (status != SampleStatus::accepted) return status;
+
+    const std::int64_t end = grid_.first_at_or_after(t);  // frames k < end have t_k < t
+    const std::int64_t max_gap =
+        options_.gap.max_gap ? options_.gap.max_gap->count() : std::numeric_limits<std::int64_t>::max();
+    // Frames before forced_until_ were given up on (`missing`) for laggards.
+    for (auto cursor = grid_.cursor(std::max({channel.next_frame, next_emit_, forced_until_}));
+         cursor.index() < end; cursor.next()) {
+      const std::int64_t k = cursor.index();
+      ensure_pending(k);
+      Quaternion<Scalar>& slot = pending_q(k, channel_index);
+      FrameStatus& slot_status = pending_status(k, channel_index);
+      if (channel.count == 0) {
+        slot_status = FrameStatus::before_first;
+      } else {
+        const std::int64_t t0 = channel.last_t.count();
+        const std::int64_t span = t.count() - t0;
+        if (span > max_gap && cursor.time().count() != t0) {
+          slot_status = FrameStatus::gap;
+        } else {
+          slot_status = FrameStatus::valid;
+          batcher_.add(channel.last_q, admitted, cursor.time().count() - t0, span, &slot);
+        }
+      }
+    }
+    channel.next_frame = std::max(channel.next_frame, end);
+    channel.previous_t = channel.last_t;
+    channel.previous_q = channel.last_q;
+    channel.last_t = t;
+    channel.last_q = admitted;
+    ++channel.count;
+    enforce_capacity();
+    return status;
+  }
+
+  /// No more samples for `channel`: a frame exactly at its last sample is
+  /// that sample, later frames are after_last (or no_samples).
+  void close(std::size_t channel_index) {
+    PRESENTPOSTURES_ASSERT(channel_index < channels_.size(), "channel index out of range");
+    Channel& channel = channels_[channel_index];
+    if (channel.closed) return;
+    channel.closed = true;
+    if (channel.count > 0) {
+      const std::int64_t k = grid_.first_at_or_after(channel.last_t);
+      if (k >= channel.next_frame && k >= std::max(next_emit_, forced_until_) &&
+          grid_.time(k) == channel.last_t) {
+        ensure_pending(k);
+        pending_status(k, channel_index) = FrameStatus::valid;
+        Quaternion<Scalar>& slot = pending_q(k, channel_index);
+        if (channel.count == 1) {
+          slot = channel.last_q;
+        } else {
+          const std::int64_t span = (channel.last_t - channel.previous_t).count();
+          batcher_.add(channel.previous_q, channel.last_q, span, span, &slot);
+        }
+        channel.next_frame = k + 1;
+      }
+    }
+    const FrameStatus after = channel.count > 0 ? FrameStatus::after_last : FrameStatus::no_samples;
+    for (std::int64_t k = std::max(channel.next_frame, next_emit_);
+         k < next_emit_ + static_cast<std::int64_t>(pending_frames()); ++k)
+      pending_status(k, channel_index) = after;
+    channel.next_frame = std::numeric_limits<std::int64_t>::max();
+  }
+
+  void close_all() {
+    for (std::size_t c = 0; c < channels_.size(); ++c) close(c);
+  }
+
+  /// The next frame, once every channel has determined it; false otherwise
+  /// (and, after close_all(), when the last frame with data was pulled).
+  bool pull(Frame<Scalar>& frame) {
+    if (pending_frames() == 0 || !determined(next_emit_)) return false;
+    batcher_.flush();
+    frame.index = next_emit_;
+    frame.time = grid_.time(next_emit_);
+    frame.q.resize(channels_.size());
+    frame.status.resize(channels_.size());
+    for (std::size_t c = 0; c < channels_.size(); ++c) {
+      frame.status[c] = pending_status(next_emit_, c);
+      frame.q[c] = frame.status[c] == FrameStatus::valid ? pending_q(next_emit_, c) : nan_;
+      if (frame.status[c] == FrameStatus::valid)
+        detail::continue_hemisphere(frame.q[c], channels_[c].last_output);
+    }
+    pending_q_.erase(pending_q_.begin(), pending_q_.begin() + static_cast<std::ptrdiff_t>(channels_.size()));
+    pending_status_.erase(pending_status_.begin(),
+                          pending_status_.begin() + static_cast<std::ptrdiff_t>(channels_.size()));
+    ++next_emit_;
+    return true;
+  }
+
+  /// Counts of accepted and refused samples of a channel.
+  const SampleCounts& sample_counts(std::size_t channel_index) const {
+    return channels_.at(channel_index).counts;
+  }
+  /// Frames emitted with a `missing` channel because it lagged too far.
+  std::size_t missing_frames() const { return missing_frames_; }
+  /// Frames waiting to be pulled or determined.
+  std::size_t pending_frames() const { return pending_status_.size() / channels_.size(); }
+
+ private:
+  struct Channel {
+    std::int64_t next_frame = 0;  // first frame this channel has not determined
+    std::size_t count = 0;
+    Nanoseconds previous_t{}, last_t{};
+    Quaternion<Scalar> previous_q = Quaternion<Scalar>::Identity();
+    Quaternion<Scalar> last_q = Quaternion<Scalar>::Identity();
+    std::optional<Quaternion<Scalar>> last_output;
+    SampleCounts counts;
+    bool closed = false;
+  };
+
+  bool channels_determined(std::int64_t k) const {
+    for (const Channel& channel : channels_)
+      if (channel.next_frame <= k) return false;
+    return true;
+  }
+  bool determined(std::int64_t k) const { return k < forced_until_ || channels_determined(k); }
+
+  void ensure_pending(std::int64_t k) {
+    while (next_emit_ + static_cast<std::int64_t>(pending_frames()) <= k) {
+      for (const Channel& channel : channels_) {
+        pending_q_.push_back(nan_);
+        // `missing` is a placeholder until the channel determines the frame.
+        pending_status_.push_back(
+            channel.closed ? (channel.count > 0 ? FrameStatus::after_last : FrameStatus::no_samples)
+                           : FrameStatus::missing);
+      }
+    }
+  }
+
+  // Bounds the frames a lagging channel holds back: beyond max_pending_frames
+  // undetermined frames, the oldest is given up on for the laggards. Batcher
+  // destinations point into the deques: push_back keeps references to
+  // existing elements valid, and frames are only erased after a flush.
+  void enforce_capacity() {
+    const std::int64_t end = next_emit_ + static_cast<std::int64_t>(pending_frames());
+    forced_until_ = std::max(forced_until_, next_emit_);
+    while (end - forced_until_ > static_cast<std::int64_t>(options_.max_pending_frames)) {
+      if (!channels_determined(forced_until_)) ++missing_frames_;
+      ++forced_until_;
+    }
+  }
+
+  Quaternion<Scalar>& pending_q(std::int64_t k, std::size_t c) {
+    return pending_q_[static_cast<std::size_t>(k - next_emit_) * channels_.size() + c];
+  }
+  FrameStatus& pending_status(std::int64_t k, std::size_t c) {
+    return pending_status_[static_cast<std::size_t>(k - next_emit_) * channels_.size() + c];
+  }
+
+  FrameGrid grid_;
+  Options options_;
+  std::vector<Channel> channels_;
+  std::int64_t next_emit_;
+  std::int64_t forced_until_ = std::numeric_limits<std::int64_t>::min();
+  std::deque<Quaternion<Scalar>> pending_q_;
+  std::deque<FrameStatus> pending_status_;
+  detail::SlerpBatcher<Scalar> batcher_;
+  std::size_t missing_frames_ = 0;
+  Quaternion<Scalar> nan_ = detail::nan_quaternion<Scalar>();
+};
+
+using StreamingResamplerd = StreamingResampler<double>;
+using StreamingResamplerf = StreamingResampler<float>;
+
+}  // namespace presentpostures
