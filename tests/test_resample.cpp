@@ -146,3 +146,549 @@ TEST_CASE("fast slerp kernel matches long double slerp on 1e6 pairs incl. edge c
   CHECK(float_angle < 2e-6L);
   CHECK(float_norm < 1e-6L);
 }
+
+namespace {
+
+/// Brute-force eq. (5): start + floor(k * numerator / denominator) in 128 bits.
+Nanoseconds grid_oracle(Nanoseconds start, std::int64_t numerator, std::int64_t denominator, std::int64_t k) {
+  __extension__ typedef __int128 int128;
+  const int128 product = int128(k) * numerator;
+  int128 q = product / denominator;
+  if (product % denominator != 0 && product < 0) --q;
+  return start + Nanoseconds(static_cast<std::int64_t>(q));
+}
+
+/// Independent eq. (6) oracle in long double: linear bracket search, exact
+/// slerp (presentpostures::slerp<long double>), the documented edge rules.
+struct OracleFrame {
+  FrameStatus status;
+  QuaternionL q;
+};
+
+OracleFrame oracle_frame(const std::vector<Nanoseconds>& times, const std::vector<Quaterniond>& samples,
+                         Nanoseconds t, std::optional<Nanoseconds> max_gap) {
+  if (times.empty()) return {FrameStatus::no_samples, {}};
+  if (t < times.front()) return {FrameStatus::before_first, {}};
+  if (t > times.back()) return {FrameStatus::after_last, {}};
+  if (t == times.back()) return {FrameStatus::valid, to_long(samples.back())};
+  std::size_t n = 1;
+  while (times[n] <= t) ++n;
+  if (max_gap && times[n] - times[n - 1] > *max_gap && t != times[n - 1]) return {FrameStatus::gap, {}};
+  const long double fraction = static_cast<long double>((t - times[n - 1]).count()) /
+                               static_cast<long double>((times[n] - times[n - 1]).count());
+  return {FrameStatus::valid, slerp(to_long(samples[n - 1]), to_long(samples[n]), fraction)};
+}
+
+/// A random irregular stream: rate_hz with +-jitter, random steps up to
+/// max_step_rad (beyond 90 degrees the hemisphere flips matter), random gaps.
+struct RandomStream {
+  std::vector<Nanoseconds> times;
+  std::vector<Quaterniond> samples;
+};
+
+RandomStream random_stream(std::mt19937_64& rng, Nanoseconds first, double rate_hz, std::size_t count,
+                           double max_step_rad) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  RandomStream s;
+  Quaterniond q = random_unit(rng);
+  Nanoseconds t = first;
+  for (std::size_t i = 0; i < count; ++i) {
+    s.times.push_back(t);
+    // Random sign: the resampler must keep the hemisphere itself.
+    s.samples.push_back(unit(rng) < 0.5 ? q : Quaterniond(-q.coeffs()));
+    q = perturbed(q, max_step_rad * unit(rng), rng);
+    double step = 1e9 / rate_hz * (0.5 + unit(rng));
+    if (unit(rng) < 0.03) step *= 8;  // a dropout
+    t += Nanoseconds(std::max<std::int64_t>(1, static_cast<std::int64_t>(step)));
+  }
+  return s;
+}
+
+template <class Scalar>
+OrientationSeries<Scalar> to_series(const RandomStream& s) {
+  OrientationSeries<Scalar> series;
+  for (std::size_t i = 0; i < s.times.size(); ++i)
+    REQUIRE(series.push(s.times[i], cast<Scalar>(s.samples[i])) == SampleStatus::accepted);
+  return series;
+}
+
+template <class Scalar>
+bool same_bits(const Quaternion<Scalar>& a, const Quaternion<Scalar>& b) {
+  return a.coeffs() == b.coeffs();
+}
+
+}  // namespace
+
+TEST_CASE("eq. (5): grid times are exact, also for rational frame times", "[resample][grid]") {
+  std::mt19937_64 rng(5);
+  std::uniform_int_distribution<std::int64_t> start_ns(-1'000'000'000'000, 1'000'000'000'000);
+  for (const auto& [numerator, denominator] : std::vector<std::pair<std::int64_t, std::int64_t>>{
+           {3'500'000, 1}, {1'000'000'000, 30}, {1'000'000'000, 7}, {1, 3}}) {
+    const Nanoseconds start(start_ns(rng));
+    const FrameGrid grid(start, numerator, denominator);
+    for (std::int64_t k :
+         {std::int64_t(-1000), std::int64_t(-1), std::int64_t(0), std::int64_t(1), std::int64_t(29),
+          std::int64_t(30), std::int64_t(1'000'000), std::int64_t(108'000'000)})
+      CHECK(grid.time(k) == grid_oracle(start, numerator, denominator, k));
+    // The cursor walks the same times without accumulating rounding.
+    auto cursor = grid.cursor(-50);
+    for (int i = 0; i < 10'000; ++i, cursor.next()) {
+      REQUIRE(cursor.time() == grid_oracle(start, numerator, denominator, cursor.index()));
+    }
+    auto far = grid.cursor(107'999'000);
+    for (int i = 0; i < 2000; ++i) far.next();
+    CHECK(far.time() == grid_oracle(start, numerator, denominator, 108'001'000));
+    // first_at_or_after / last_at_or_before against a search.
+    std::uniform_int_distribution<std::int64_t> offset(-100'000'000, 100'000'000);
+    for (int i = 0; i < 500; ++i) {
+      const Nanoseconds t = start + Nanoseconds(offset(rng));
+      const std::int64_t first = grid.first_at_or_after(t);
+      CHECK(grid.time(first) >= t);
+      CHECK(grid.time(first - 1) < t);
+      const std::int64_t last = grid.last_at_or_before(t);
+      CHECK(grid.time(last) <= t);
+      CHECK(grid.time(last + 1) > t);
+    }
+  }
+  // 30 Hz over an hour: frame 108000 is exactly one hour later (a rounded
+  // 33333333 ns step would be 36 us short).
+  const FrameGrid thirty = FrameGrid::from_rate(Nanoseconds(0), 30);
+  CHECK(thirty.time(108'000) == std::chrono::hours(1));
+  CHECK(thirty.time(1) == Nanoseconds(33'333'333));
+  CHECK(thirty.time(2) == Nanoseconds(66'666'666));
+  CHECK(thirty.time(3) == Nanoseconds(100'000'000));
+}
+
+TEMPLATE_TEST_CASE("batch resampling matches a long double oracle on random irregular streams", "[resample]",
+                   double, float) {
+  using Scalar = TestType;
+  const long double tolerance = std::is_same_v<Scalar, double> ? 1e-12L : 2e-6L;
+  std::mt19937_64 rng(77);
+  long double worst = 0;
+  for (int round = 0; round < 40; ++round) {
+    const double max_step = round % 4 == 0 ? 3.0 : 0.3;  // some streams turn > 90 degrees per sample
+    const RandomStream stream =
+        random_stream(rng, Nanoseconds(1'000'000 * round), 20 + 10 * round, 300, max_step);
+    const OrientationSeries<Scalar> series = to_series<Scalar>(stream);
+    std::vector<Quaterniond>
+        stored;  // what the resampler interpolates (normalised, aligned), as the oracle's input
+    for (const auto& q : series.samples()) stored.push_back(q.template cast<double>());
+    const std::optional<Nanoseconds> max_gap =
+        round % 2
+            ? std::optional<Nanoseconds>(Nanoseconds(static_cast<std::int64_t>(3e9 / (20 + 10 * round))))
+            : std::nullopt;
+    const FrameGrid grid(stream.times.front() - 7ms, 1'000'000'000, 25 + 3 * round);
+    const std::int64_t first_frame = -3;
+    const std::size_t frames =
+        static_cast<std::size_t>(grid.last_at_or_before(stream.times.back()) + 5 - first_frame);
+    std::vector<Quaternion<Scalar>> out(frames);
+    std::vector<FrameStatus> status(frames);
+    resample_channel(grid, first_frame, frames, series.times().data(), series.samples().data(), series.size(),
+                     GapPolicy{max_gap}, out.data(), status.data());
+    std::optional<Quaternion<Scalar>> previous;
+    for (std::size_t i = 0; i < frames; ++i) {
+      const Nanoseconds t = grid.time(first_frame + static_cast<std::int64_t>(i));
+      const OracleFrame expected = oracle_frame(stream.times, stored, t, max_gap);
+      REQUIRE(status[i] == expected.status);
+      if (status[i] != FrameStatus::valid) {
+        CHECK(std::isnan(out[i].w()));
+        continue;
+      }
+      worst = std::max(worst, angular_distance(to_long(out[i]), expected.q));
+      CHECK(std::abs(out[i].norm() - Scalar(1)) < 10 * std::numeric_limits<Scalar>::epsilon());
+      if (previous)
+        CHECK(out[i].coeffs().dot(previous->coeffs()) >= Scalar(0));  // output hemisphere continuity
+      previous = out[i];
+    }
+  }
+  WARN("max deviation of the " << (std::is_same_v<Scalar, double> ? "double" : "float")
+                               << " resampler from long double slerp: " << double(worst) << " rad");
+  CHECK(worst < tolerance);
+}
+
+TEMPLATE_TEST_CASE("streaming and batch give bit-identical frames, multi-rate and multi-channel",
+                   "[resample]", double, float) {
+  using Scalar = TestType;
+  std::mt19937_64 rng(123);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int round = 0; round < 12; ++round) {
+    const std::size_t channel_count = 1 + static_cast<std::size_t>(round % 4);
+    std::vector<RandomStream> streams;
+    std::vector<OrientationSeries<Scalar>> series;
+    for (std::size_t c = 0; c < channel_count; ++c) {
+      // Different rates (Kinect 30 Hz, watches 50-100 Hz) and start times.
+      streams.push_back(random_stream(rng, Nanoseconds(static_cast<std::int64_t>(4e8 * unit(rng))),
+                                      30.0 + 70.0 * unit(rng), 150 + 50 * c, 0.5));
+      series.push_back(to_series<Scalar>(streams.back()));
+    }
+    const GapPolicy gap = round % 3 == 0 ? GapPolicy::invalid_beyond(60ms) : GapPolicy::interpolate_always();
+    const FrameGrid grid =
+        round % 2 ? FrameGrid::from_rate(Nanoseconds(0), 60) : FrameGrid(Nanoseconds(0), 8ms);
+    const ResampledFrames<Scalar> batch = resample(grid, series, 0, gap);
+
+    typename StreamingResampler<Scalar>::Options options;
+    options.gap = gap;
+    StreamingResampler<Scalar> streaming(grid, channel_count, options);
+    // Interleave the channels by sample time (as arrival would), pulling at random moments.
+    std::vector<std::size_t> next(channel_count, 0);
+    std::vector<Frame<Scalar>> frames;
+    Frame<Scalar> frame;
+    while (true) {
+      std::size_t best = channel_count;
+      for (std::size_t c = 0; c < channel_count; ++c)
+        if (next[c] < streams[c].times.size() &&
+            (best == channel_count || streams[c].times[next[c]] < streams[best].times[next[best]]))
+          best = c;
+      if (best == channel_count) break;
+      CHECK(streaming.push(best, streams[best].times[next[best]],
+                           cast<Scalar>(streams[best].samples[next[best]])) == SampleStatus::accepted);
+      if (++next[best] == streams[best].times.size()) streaming.close(best);
+      if (unit(rng) < 0.3)
+        while (streaming.pull(frame)) frames.push_back(frame);
+    }
+    streaming.close_all();
+    while (streaming.pull(frame)) frames.push_back(frame);
+    CHECK_FALSE(streaming.pull(frame));
+
+    REQUIRE(frames.size() == batch.frame_count);
+    CHECK(streaming.missing_frames() == 0);
+    std::size_t valid = 0;
+    for (std::size_t i = 0; i < frames.size(); ++i) {
+      REQUIRE(frames[i].index == static_cast<std::int64_t>(i));
+      CHECK(frames[i].time == grid.time(static_cast<std::int64_t>(i)));
+      for (std::size_t c = 0; c < channel_count; ++c) {
+        REQUIRE(frames[i].status[c] == batch.status_at(i, c));
+        if (frames[i].status[c] != FrameStatus::valid) continue;
+        ++valid;
+        CHECK(same_bits(frames[i].q[c], batch.at(i, c)));
+      }
+    }
+    CHECK(valid > 100);
+  }
+}
+
+TEST_CASE("edges: no extrapolation, exact sample hits, one sample, gaps, refused samples", "[resample]") {
+  const Quaterniond a = Quaterniond::Identity();
+  const Quaterniond b(Eigen::AngleAxisd(1.0, Eigen::Vector3d::UnitZ()));
+  const Quaterniond c(Eigen::AngleAxisd(2.0, Eigen::Vector3d::UnitZ()));
+  OrientationSeriesd series;
+  CHECK(series.push(100ms, a) == SampleStatus::accepted);
+  CHECK(series.push(100ms, b) == SampleStatus::duplicate_time);
+  CHECK(series.push(90ms, b) == SampleStatus::out_of_order);
+  CHECK(series.push(110ms, Quaterniond(0, 0, 0, 0)) == SampleStatus::zero);
+  CHECK(series.push(110ms, Quaterniond(std::nan(""), 0, 0, 0)) == SampleStatus::not_finite);
+  CHECK(series.push(200ms, Quaterniond(-2 * b.coeffs())) ==
+        SampleStatus::accepted);  // normalised, sign aligned
+  CHECK(series.push(400ms, c) == SampleStatus::accepted);
+  CHECK(series.counts().accepted == 3);
+  CHECK(series.counts().refused() == 4);
+  CHECK(series.samples()[1].coeffs().isApprox(b.coeffs()));
+
+  const FrameGrid grid(Nanoseconds(0), 50ms);  // frames at 0, 50, ..., 400, 450
+  const auto frames =
+      resample(grid, std::vector<OrientationSeriesd>{series}, 0, 10, GapPolicy::invalid_beyond(150ms));
+  const std::vector<FrameStatus> expected{
+      FrameStatus::before_first, FrameStatus::before_first, FrameStatus::valid, FrameStatus::valid,
+      FrameStatus::valid,        FrameStatus::gap,          FrameStatus::gap,   FrameStatus::gap,
+      FrameStatus::valid,        FrameStatus::after_last};
+  for (std::size_t i = 0; i < expected.size(); ++i) CHECK(frames.status_at(i, 0) == expected[i]);
+  CHECK(angular_distance(frames.at(2, 0), a) < 1e-15);  // exactly the first sample (t = 0)
+  CHECK(angular_distance(frames.at(3, 0), Quaterniond(Eigen::AngleAxisd(0.5, Eigen::Vector3d::UnitZ()))) <
+        1e-15);
+  CHECK(angular_distance(frames.at(4, 0), b) < 1e-15);  // a sample time inside the gap is still that sample
+  CHECK(angular_distance(frames.at(8, 0), c) < 1e-15);  // the last sample exactly
+  CHECK(std::isnan(frames.at(9, 0).x()));
+
+  // The paper's default interpolates across the gap.
+  const auto paper = resample(grid, std::vector<OrientationSeriesd>{series}, 0, 10);
+  CHECK(paper.status_at(6, 0) == FrameStatus::valid);
+  CHECK(angular_distance(paper.at(6, 0), Quaterniond(Eigen::AngleAxisd(1.5, Eigen::Vector3d::UnitZ()))) <
+        1e-14);
+
+  // One sample: only a frame exactly on it is valid.
+  OrientationSeriesd single;
+  single.push(100ms, b);
+  const auto one = resample(grid, std::vector<OrientationSeriesd>{single, OrientationSeriesd{}});
+  REQUIRE(one.frame_count == 3);
+  CHECK(one.status_at(2, 0) == FrameStatus::valid);
+  CHECK(same_bits(one.at(2, 0), b));
+  CHECK(one.status_at(1, 0) == FrameStatus::before_first);
+  CHECK(one.status_at(2, 1) == FrameStatus::no_samples);
+
+  // Streaming: the same statuses, and refused samples are counted.
+  StreamingResamplerd streaming(grid, 1, {GapPolicy::invalid_beyond(150ms), 0, 1 << 16});
+  CHECK(streaming.push(0, 100ms, a) == SampleStatus::accepted);
+  CHECK(streaming.push(0, 100ms, a) == SampleStatus::duplicate_time);
+  CHECK(streaming.push(0, 200ms, b) == SampleStatus::accepted);
+  CHECK(streaming.push(0, 250ms, Quaterniond(0, 0, 0, 0)) == SampleStatus::zero);
+  CHECK(streaming.push(0, 400ms, c) == SampleStatus::accepted);
+  streaming.close(0);
+  Frame<double> frame;
+  std::vector<FrameStatus> statuses;
+  while (streaming.pull(frame)) statuses.push_back(frame.status[0]);
+  CHECK(statuses == std::vector<FrameStatus>(expected.begin(), expected.end() - 1));
+  CHECK(streaming.sample_counts(0).refused() == 2);
+}
+
+TEST_CASE("antipodal and near-identical neighbours stay exact through the resampler", "[resample]") {
+  OrientationSeriesd series;
+  const Quaterniond q(Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized()));
+  series.push(0ms, q);
+  series.push(10ms, Quaterniond(-q.coeffs()));  // the same rotation, other sign
+  series.push(20ms, Quaterniond(q * Quaterniond(Eigen::AngleAxisd(1e-13, Eigen::Vector3d::UnitX()))));
+  series.push(30ms,
+              Quaterniond(q * Quaterniond(Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitY()))));  // 180 deg
+  const auto frames = resample(FrameGrid(Nanoseconds(0), 1ms), std::vector<OrientationSeriesd>{series});
+  REQUIRE(frames.frame_count == 31);
+  for (std::size_t i = 0; i <= 20; ++i) CHECK(angular_distance(frames.at(i, 0), q) < 1e-12);
+  CHECK(angular_distance(
+            frames.at(25, 0),
+            Quaterniond(q * Quaterniond(Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitY())))) < 1e-12);
+  for (std::size_t i = 1; i < frames.frame_count; ++i)
+    CHECK(frames.at(i, 0).coeffs().dot(frames.at(i - 1, 0).coeffs()) >= 0);
+}
+
+TEST_CASE("a lagging channel is bounded by max_pending_frames and marked missing", "[resample]") {
+  StreamingResamplerd streaming(FrameGrid(Nanoseconds(0), 10ms), 2, {GapPolicy{}, 0, 50});
+  for (int i = 0; i <= 200; ++i) streaming.push(0, std::chrono::milliseconds(5 * i), Quaterniond::Identity());
+  CHECK(streaming.missing_frames() > 0);
+  Frame<double> frame;
+  std::size_t pulled = 0;
+  while (streaming.pull(frame)) {
+    CHECK(frame.status[0] == FrameStatus::valid);
+    CHECK(frame.status[1] == FrameStatus::missing);
+    ++pulled;
+  }
+  CHECK(pulled == streaming.missing_frames());
+  CHECK(streaming.pending_frames() <= 50);
+}
+
+namespace {
+
+std::string data_path(const char* name) { return std::string(PRESENTPOSTURES_TEST_DATA_DIR) + "/" + name; }
+
+struct Recording {
+  std::vector<Nanoseconds> times;
+  std::vector<Quaterniond> q;  // NaN where the tracker lost the target
+};
+
+Recording read_broad() {
+  std::ifstream file(data_path("broad_07_fast_rotation_B.csv"));
+  REQUIRE(file);
+  io::CsvReader csv(file, "broad_07_fast_rotation_B.csv");
+  csv.read_header();
+  const std::size_t t = csv.column("t_ms"), w = csv.column("opt_qw"), x = csv.column("opt_qx"),
+                    y = csv.column("opt_qy"), z = csv.column("opt_qz");
+  Recording r;
+  while (csv.next_row()) {
+    r.times.push_back(csv.milliseconds(t));
+    r.q.push_back(from_wxyz(csv.number(w), csv.number(x), csv.number(y), csv.number(z)));
+  }
+  return r;
+}
+
+double degrees(long double radians) {
+  return static_cast<double>(radians * 180.0L / 3.14159265358979323846L);
+}
+
+}  // namespace
+
+TEST_CASE("BROAD 285.7 Hz optical truth: downsample to irregular 30 Hz, resample back", "[resample][data]") {
+  const Recording truth = read_broad();
+  REQUIRE(truth.times.size() == 52518);
+  // 3.5 ms per sample, exactly.
+  CHECK(truth.times[1] - truth.times[0] == 3500us);
+  std::size_t dropouts = 0;
+  for (const auto& q : truth.q) dropouts += check_quaternion(q) != QuaternionProblem::none;
+  CHECK(dropouts == 1594);
+
+  // An irregular ~30 Hz stream: the truth sample nearest to 33.3 ms * i plus
+  // up to +-8 ms of jitter; optical dropouts (nan rows) are simply missing.
+  std::mt19937_64 rng(30);
+  std::uniform_int_distribution<int> jitter(-2, 2);  // samples of 3.5 ms
+  OrientationSeriesd stream;
+  std::vector<std::size_t> kept;
+  for (std::size_t i = 0;; ++i) {
+    const long long index =
+        static_cast<long long>(std::llround(static_cast<double>(i) * (1000.0 / 30.0) / 3.5)) + jitter(rng);
+    if (index < 0) continue;
+    if (static_cast<std::size_t>(index) >= truth.times.size()) break;
+    const auto n = static_cast<std::size_t>(index);
+    if (!kept.empty() && n <= kept.back()) continue;
+    const SampleStatus status = stream.push(truth.times[n], truth.q[n]);
+    if (status == SampleStatus::accepted)
+      kept.push_back(n);
+    else
+      CHECK(status == SampleStatus::not_finite);
+  }
+  REQUIRE(stream.size() > 5000);
+
+  // Resample back onto the 285.7 Hz grid.
+  const FrameGrid grid(truth.times.front(), 3500us);
+  const auto frames = resample(grid, std::vector<OrientationSeriesd>{stream});
+  REQUIRE(frames.frame_count <= truth.times.size());
+  std::vector<Quaterniond> stored(stream.samples().begin(), stream.samples().end());
+  long double worst_vs_exact = 0, worst_on_kept = 0;
+  std::vector<double> error_deg, hold_error_deg;
+  std::size_t n = 0;
+  for (std::size_t k = 0; k < frames.frame_count; ++k) {
+    const Nanoseconds t = frames.time(grid, k);
+    REQUIRE(t == truth.times[k]);
+    const OracleFrame exact = oracle_frame(stream.times(), stored, t, std::nullopt);
+    REQUIRE(frames.status_at(k, 0) == exact.status);
+    if (exact.status != FrameStatus::valid) continue;
+    worst_vs_exact = std::max(worst_vs_exact, angular_distance(to_long(frames.at(k, 0)), exact.q));
+    while (n + 1 < stream.size() && stream.times()[n + 1] <= t) ++n;
+    if (check_quaternion(truth.q[k]) != QuaternionProblem::none) continue;  // no truth in a dropout
+    error_deg.push_back(degrees(angular_distance(to_long(frames.at(k, 0)), to_long(truth.q[k]))));
+    hold_error_deg.push_back(degrees(angular_distance(to_long(stream.samples()[n]), to_long(truth.q[k]))));
+    if (stream.times()[n] == t)
+      worst_on_kept =
+          std::max(worst_on_kept, angular_distance(to_long(frames.at(k, 0)), to_long(truth.q[k])));
+  }
+  const auto stats = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    double sum = 0;
+    for (double e : v) sum += e;
+    return std::array<double, 4>{sum / static_cast<double>(v.size()), v[v.size() / 2], v[v.size() * 95 / 100],
+                                 v.back()};
+  };
+  const auto slerp_stats = stats(error_deg);
+  const auto hold_stats = stats(hold_error_deg);
+  WARN("BROAD 07: " << stream.size() << " samples at ~30 Hz resampled to " << error_deg.size()
+                    << " truth frames at 285.7 Hz. Error vs optical truth (deg): mean " << slerp_stats[0]
+                    << ", median " << slerp_stats[1] << ", p95 " << slerp_stats[2] << ", max "
+                    << slerp_stats[3] << "; zero-order hold: mean " << hold_stats[0] << ", p95 "
+                    << hold_stats[2] << ". Max deviation from exact slerp: " << double(worst_vs_exact)
+                    << " rad");
+  CHECK(worst_vs_exact < 1e-12L);
+  CHECK(worst_on_kept < 1e-12L);                // at kept sample times the output is the truth itself
+  CHECK(slerp_stats[0] < 0.5 * hold_stats[0]);  // interpolation beats holding the last sample
+  CHECK(slerp_stats[2] < 0.5 * hold_stats[2]);
+
+  // The optical dropouts are the first 791 and the last 803 rows: frames
+  // there are before_first / not produced, never extrapolated.
+  CHECK(stream.times().front() >= truth.times[791]);
+  for (std::size_t k = 0; k < 791; ++k) REQUIRE(frames.status_at(k, 0) == FrameStatus::before_first);
+  CHECK(frames.frame_count == kept.back() + 1);
+  CHECK(kept.back() < truth.times.size() - 803);
+
+  // A gap policy below the stream's longest steps (33.3 ms +- 2 samples of
+  // jitter) invalidates exactly the frames between samples further apart.
+  const auto strict =
+      resample(grid, std::vector<OrientationSeriesd>{stream}, 0, GapPolicy::invalid_beyond(40ms));
+  std::size_t gap_frames = 0, expected_gap_frames = 0;
+  for (std::size_t k = 0; k < strict.frame_count; ++k) {
+    gap_frames += strict.status_at(k, 0) == FrameStatus::gap;
+    expected_gap_frames +=
+        oracle_frame(stream.times(), stored, strict.time(grid, k), 40ms).status == FrameStatus::gap;
+  }
+  CHECK(gap_frames > 1000);
+  CHECK(gap_frames == expected_gap_frames);
+}
+
+TEST_CASE("Kinect RelativeTime ticks (laban): a dropped frame, through the 30 Hz grid", "[resample][data]") {
+  std::ifstream file(data_path("laban_kinect_drawlines.csv"));
+  REQUIRE(file);
+  std::vector<Nanoseconds> times;
+  std::string line;
+  while (std::getline(file, line))
+    times.push_back(from_kinect_ticks(std::stoll(line.substr(0, line.find(',')))));
+  REQUIRE(times.size() == 213);
+  std::vector<Nanoseconds> long_steps;
+  for (std::size_t i = 1; i < times.size(); ++i) {
+    REQUIRE(times[i] > times[i - 1]);
+    if (times[i] - times[i - 1] > 50ms) long_steps.push_back(times[i] - times[i - 1]);
+  }
+  // Five dropped frames (tests/data/README.md mentions one): steps of two frame periods.
+  REQUIRE(long_steps.size() == 5);
+  for (const Nanoseconds step : long_steps) CHECK(to_milliseconds(step) == Approx(66.7).margin(1.0));
+
+  // A constant-rate rotation: slerp between its samples is exact, so the
+  // resampled frames must equal the rotation at the frame times.
+  const Eigen::Vector3d axis = Eigen::Vector3d(1, 1, 0).normalized();
+  const auto rotation_at = [&](Nanoseconds t) {
+    return Quaterniond(Eigen::AngleAxisd(1.3 * to_milliseconds(t - times.front()) * 1e-3, axis));
+  };
+  OrientationSeriesd series;
+  for (const Nanoseconds t : times) REQUIRE(series.push(t, rotation_at(t)) == SampleStatus::accepted);
+  const FrameGrid grid = FrameGrid::from_rate(times.front(), 30);
+  const auto frames = resample(grid, std::vector<OrientationSeriesd>{series});
+  CHECK(frames.frame_count == static_cast<std::size_t>(grid.last_at_or_before(times.back()) + 1));
+  double worst = 0;
+  for (std::size_t k = 0; k < frames.frame_count; ++k) {
+    REQUIRE(frames.status_at(k, 0) == FrameStatus::valid);
+    worst = std::max(worst, angular_distance(frames.at(k, 0), rotation_at(frames.time(grid, k))));
+  }
+  CHECK(worst < 1e-9);  // limited by double rounding of the angle-axis construction over 7 s
+  // With max_gap 50 ms exactly the frames inside the dropped frames' 67 ms are invalid.
+  const auto strict =
+      resample(grid, std::vector<OrientationSeriesd>{series}, 0, GapPolicy::invalid_beyond(50ms));
+  std::size_t gaps = 0;
+  for (std::size_t k = 0; k < strict.frame_count; ++k)
+    if (strict.status_at(k, 0) == FrameStatus::gap) {
+      ++gaps;
+      const Nanoseconds t = strict.time(grid, k);
+      bool inside = false;
+      for (std::size_t i = 1; i < times.size(); ++i)
+        inside = inside || (times[i] - times[i - 1] > 50ms && t > times[i - 1] && t < times[i]);
+      CHECK(inside);
+    }
+  CHECK(gaps >= 5);
+  CHECK(gaps <= 3 * long_steps.size());  // at most 3 frames 33.3 ms apart fit in a 67.1 ms step
+}
+
+TEST_CASE("Android rotation-vector timestamps (epoch ms, jitter) through grid and resampler",
+          "[resample][data]") {
+  std::ifstream file(data_path("android_rotvec_digit0.csv"));
+  REQUIRE(file);
+  io::CsvReader csv(file, "android_rotvec_digit0.csv");
+  csv.read_header();
+  const std::size_t t = csv.column("timestamp"), w = csv.column("quaternion_w"),
+                    x = csv.column("quaternion_x"), y = csv.column("quaternion_y"),
+                    z = csv.column("quaternion_z");
+  OrientationSeriesd series;
+  std::vector<Nanoseconds> times;
+  std::vector<Quaterniond> raw;
+  while (csv.next_row()) {
+    times.push_back(csv.milliseconds(t));
+    raw.push_back(from_wxyz(csv.number(w), csv.number(x), csv.number(y), csv.number(z)));
+    CHECK(series.push(times.back(), raw.back()) == SampleStatus::accepted);
+  }
+  REQUIRE(series.size() == 267);
+  Nanoseconds shortest = 1h, longest{};
+  for (std::size_t i = 1; i < times.size(); ++i) {
+    shortest = std::min(shortest, times[i] - times[i - 1]);
+    longest = std::max(longest, times[i] - times[i - 1]);
+  }
+  CHECK(shortest == 15ms);
+  CHECK(longest == 22ms);
+
+  // 60 Hz frames from the first timestamp (1.76e18 ns since the epoch: int64 ns still exact).
+  const FrameGrid grid = FrameGrid::from_rate(times.front(), 60);
+  const auto frames = resample(grid, std::vector<OrientationSeriesd>{series});
+  std::vector<Quaterniond> stored(series.samples().begin(), series.samples().end());
+  long double worst = 0;
+  for (std::size_t k = 0; k < frames.frame_count; ++k) {
+    const OracleFrame exact = oracle_frame(times, stored, frames.time(grid, k), std::nullopt);
+    REQUIRE(frames.status_at(k, 0) == exact.status);
+    REQUIRE(exact.status == FrameStatus::valid);
+    worst = std::max(worst, angular_distance(to_long(frames.at(k, 0)), exact.q));
+  }
+  CHECK(worst < 1e-12L);
+  CHECK(frames.frame_count == static_cast<std::size_t>(grid.last_at_or_before(times.back()) + 1));
+
+  StreamingResamplerd live(grid, 1);
+  Frame<double> frame;
+  std::size_t emitted = 0;
+  for (std::size_t i = 0; i < times.size(); ++i) {
+    live.push(0, times[i], raw[i]);
+    while (live.pull(frame)) {
+      CHECK(same_bits(frame.q[0], frames.at(emitted, 0)));
+      ++emitted;
+    }
+  }
+  live.close_all();
+  while (live.pull(frame)) ++emitted;
+  CHECK(emitted == frames.frame_count);
+}
