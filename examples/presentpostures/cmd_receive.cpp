@@ -1,0 +1,118 @@
+// presentpostures receive [--bind ADDR] [--port P] [--duration-s S] -o SESSION.xdf
+//
+// Records live watch packets into a session log (io/session_log.hpp, layout
+// in docs/session-log.md): one XDF stream per (source, sensor_id), each
+// valid packet a sample stamped with its receive time, fields exactly as on
+// the wire. Rejected datagrams are not samples; the receiver's counters go
+// into the event stream once a second and at the end ("receiver_stats").
+// Rates, loss and rejections go to stderr once a second. SIGINT, SIGTERM or
+// --duration-s stop it with the file complete (footers written, fsynced).
+//
+// Crash safety: the receiver polls at most every 10 ms, and every poll calls
+// flush_if_due(), which writes and fflushes samples older than 50 ms. A
+// SIGKILL therefore loses at most the packets of the last ~60 ms (the kill
+// test in tests/cli checks "nothing older than 100 ms").
+
+#include <algorithm>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <presentpostures/adapters/udp_receiver.hpp>
+#include <presentpostures/io/session_log.hpp>
+#include <string>
+
+#include "commands.hpp"
+#include "live_udp.hpp"
+
+namespace presentpostures::cli {
+namespace {
+
+struct ReceiveOptions {
+  adapters::UdpReceiverOptions receiver;
+  double duration_s = 0;
+  std::string output;
+};
+
+nlohmann::json receiver_stats(const adapters::UdpReceiver& receiver) {
+  const adapters::ReceiverCounters& c = receiver.counters();
+  nlohmann::json rejected;
+  for (std::size_t reason = 0; reason < adapters::receive_rejection_count; ++reason)
+    rejected[adapters::to_string(static_cast<adapters::ReceiveRejection>(reason))] = c.rejected[reason];
+  nlohmann::json sensors = nlohmann::json::array();
+  for (const adapters::SensorCounters& s : receiver.sensors())
+    sensors.push_back({{"sensor", adapters::to_string(s.key())},
+                       {"packets", s.packets()},
+                       {"estimated_lost", s.estimated_lost()},
+                       {"timestamp_backwards", s.timestamp_backwards()},
+                       {"off_unit", s.off_unit()}});
+  return {{"event", "receiver_stats"},
+          {"datagrams", c.datagrams},
+          {"accepted", c.accepted},
+          {"rejected", rejected},
+          {"off_unit", c.off_unit},
+          {"kernel_timestamps", c.kernel_timestamps},
+          {"steady_timestamps", c.steady_timestamps},
+          {"clamped_timestamps", c.clamped_timestamps},
+          {"sensors", sensors}};
+}
+
+void run(const ReceiveOptions& options) {
+  install_stop_signal_handlers();
+  adapters::UdpReceiverOptions receiver_options = options.receiver;
+  receiver_options.poll_timeout =
+      std::min<Nanoseconds>(receiver_options.poll_timeout, std::chrono::milliseconds(10));
+  adapters::UdpReceiver receiver(receiver_options);
+  io::SessionLogWriter log(options.output, adapters::to_string(receiver.clock()));
+  log.write_event(presentpostures::detail::steady_now(),
+                  nlohmann::json{{"event", "session_start"},
+                                 {"receiver", receiver.describe()},
+                                 {"receive_clock", adapters::to_string(receiver.clock())}}
+                      .dump());
+
+  std::optional<Nanoseconds> duration;
+  if (options.duration_s > 0) duration = Nanoseconds(static_cast<std::int64_t>(options.duration_s * 1e9));
+  std::uint32_t source = 0;
+  std::string source_text = adapters::format_ipv4(source);
+  Nanoseconds last_stats = presentpostures::detail::steady_now();
+  run_receiver_loop(
+      receiver, duration,
+      [&](const adapters::ReceivedPacket& packet) {
+        if (packet.sensor.source_ipv4 != source) {
+          source = packet.sensor.source_ipv4;
+          source_text = adapters::format_ipv4(source);
+        }
+        const adapters::SmartwatchPacket& wire = packet.sample.packet;
+        io::WatchSample sample;
+        sample.receive_time = packet.receive_time;
+        sample.timestamp_ms = wire.timestamp_ms;
+        sample.wxyz = {wire.w, wire.x, wire.y, wire.z};
+        log.write_watch(source_text, wire.sensor_id, sample);
+      },
+      [&](Nanoseconds now) {
+        if (now - last_stats >= std::chrono::seconds(1)) {
+          log.write_event(now, receiver_stats(receiver).dump());
+          last_stats = now;
+        }
+        log.flush_if_due();
+      });
+  const Nanoseconds end = presentpostures::detail::steady_now();
+  log.write_event(end, receiver_stats(receiver).dump());
+  log.write_event(end, nlohmann::json{{"event", "session_end"}}.dump());
+  log.close();
+  std::fprintf(stderr, "presentpostures: wrote %s (%llu bytes)\n", options.output.c_str(),
+               static_cast<unsigned long long>(log.xdf().bytes_written()));
+}
+
+}  // namespace
+
+void register_receive(CLI::App& app) {
+  auto options = std::make_shared<ReceiveOptions>();
+  CLI::App* command = app.add_subcommand(
+      "receive", "Record live watch packets into a session log (XDF); rates, loss and rejections on stderr");
+  add_receiver_options(command, options->receiver, options->duration_s);
+  command->add_option("-o,--output", options->output, "SESSION.xdf to write (replaced if it exists)")
+      ->required();
+  command->callback([options] { run(*options); });
+}
+
+}  // namespace presentpostures::cli
