@@ -5,6 +5,7 @@ find_package(Threads REQUIRED)
 # The presentpostures command-line program: main.cpp plus one file per subcommand.
 add_executable(presentpostures_cli
   presentpostures/main.cpp
+  presentpostures/cmd_kinect.cpp
   presentpostures/cmd_info.cpp
   presentpostures/cmd_calibrate.cpp)
 set_target_properties(presentpostures_cli PROPERTIES OUTPUT_NAME presentpostures)

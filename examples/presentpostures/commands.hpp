@@ -8,6 +8,7 @@
 
 namespace presentpostures::cli {
 
+void register_kinect(CLI::App& app);
 void register_calibrate(CLI::App& app);
 void register_info(CLI::App& app);
 
