@@ -39,6 +39,21 @@ target_include_directories(presentpostures INTERFACE
 target_compile_features(presentpostures INTERFACE cxx_std_17)
 target_link_libraries(presentpostures INTERFACE Eigen3::Eigen)
 
+# presentpostures::metrics: the core plus nanoflann, for metrics.hpp only.
+# Optional: without nanoflann the core target is unchanged and the metrics
+# target (and everything built on it) is simply absent.
+find_package(nanoflann QUIET)
+if(TARGET nanoflann::nanoflann)
+  # Global, so a parent project that add_subdirectory()s us can link the target too.
+  set_target_properties(nanoflann::nanoflann PROPERTIES IMPORTED_GLOBAL TRUE)
+  add_library(presentpostures_metrics INTERFACE)
+  add_library(presentpostures::metrics ALIAS presentpostures_metrics)
+  set_target_properties(presentpostures_metrics PROPERTIES EXPORT_NAME metrics)
+  target_link_libraries(presentpostures_metrics INTERFACE presentpostures nanoflann::nanoflann)
+else()
+  message(STATUS "presentpostures: nanoflann not found, presentpostures::metrics (metrics.hpp) not available")
+endif()
+
 # Strict warnings for the project's own targets only; consumers never get them.
 add_library(presentpostures_strict_warnings INTERFACE)
 target_compile_options(presentpostures_strict_warnings INTERFACE
@@ -51,6 +66,11 @@ install(DIRECTORY include/presentpostures DESTINATION ${CMAKE_INSTALL_INCLUDEDIR
 install(TARGETS presentpostures EXPORT presentposturesTargets)
 set(PRESENTPOSTURES_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/presentpostures)
 install(EXPORT presentposturesTargets NAMESPACE presentpostures:: DESTINATION ${PRESENTPOSTURES_CMAKE_DIR})
+if(TARGET presentpostures_metrics)
+  # Its own export set, loaded by the package config only when nanoflann is found there.
+  install(TARGETS presentpostures_metrics EXPORT presentposturesMetricsTargets)
+  install(EXPORT presentposturesMetricsTargets NAMESPACE presentpostures:: DESTINATION ${PRESENTPOSTURES_CMAKE_DIR})
+endif()
 configure_package_config_file(cmake/presentposturesConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/presentposturesConfig.cmake
   INSTALL_DESTINATION ${PRESENTPOSTURES_CMAKE_DIR})

@@ -10,3 +10,6 @@ endfunction()
 
 presentpostures_add_benchmark(bench_calibration bench_calibration.cpp)
 presentpostures_add_benchmark(bench_resample bench_resample.cpp)
+if(TARGET presentpostures::metrics)
+  presentpostures_add_benchmark(bench_metrics bench_metrics.cpp LIBS presentpostures::metrics)
+endif()

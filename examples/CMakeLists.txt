@@ -1,15 +1,20 @@
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
+if(NOT TARGET presentpostures::metrics)
+  message(FATAL_ERROR "the presentpostures program needs nanoflann (Debian libnanoflann-dev) for its metrics command")
+endif()
 
 # The presentpostures command-line program: main.cpp plus one file per subcommand.
 add_executable(presentpostures_cli
   presentpostures/main.cpp
-  presentpostures/cmd_kinect.cpp
   presentpostures/cmd_info.cpp
-  presentpostures/cmd_calibrate.cpp)
+  presentpostures/cmd_calibrate.cpp
+  presentpostures/cmd_metrics.cpp
+  presentpostures/cmd_pattern.cpp)
 set_target_properties(presentpostures_cli PROPERTIES OUTPUT_NAME presentpostures)
 target_include_directories(presentpostures_cli PRIVATE presentpostures)
 target_link_libraries(presentpostures_cli PRIVATE presentpostures::presentpostures presentpostures_strict_warnings
-                                                  CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads)
+                                                  CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads
+                                                  presentpostures::metrics)
 install(TARGETS presentpostures_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

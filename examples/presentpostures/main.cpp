@@ -11,8 +11,9 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
 
   presentpostures::cli::register_calibrate(app);
-  presentpostures::cli::register_kinect(app);
   presentpostures::cli::register_info(app);
+  presentpostures::cli::register_metrics(app);
+  presentpostures::cli::register_pattern(app);
 
   try {
     app.parse(argc, argv);

@@ -6,6 +6,7 @@
 
 #include <presentpostures/calibration.hpp>
 #include <presentpostures/error.hpp>
+#include <presentpostures/pattern.hpp>
 #include <presentpostures/quaternion.hpp>
 #include <presentpostures/time.hpp>
 #include <presentpostures/version.hpp>

@@ -6,3 +6,5 @@ if(PRESENTPOSTURES_BUILD_TESTS OR PRESENTPOSTURES_BUILD_EXAMPLES OR PRESENTPOSTU
 endif()
 add_executable(consumer ../main.cpp)
 target_link_libraries(consumer PRIVATE presentpostures::presentpostures)
+add_executable(consumer_metrics ../metrics_main.cpp)
+target_link_libraries(consumer_metrics PRIVATE presentpostures::metrics)

@@ -1,5 +1,7 @@
 cmake_minimum_required(VERSION 3.20)
 project(presentpostures_consumer_find_package LANGUAGES CXX)
-find_package(presentpostures CONFIG REQUIRED)
+find_package(presentpostures CONFIG REQUIRED COMPONENTS metrics)
 add_executable(consumer ../main.cpp)
 target_link_libraries(consumer PRIVATE presentpostures::presentpostures)
+add_executable(consumer_metrics ../metrics_main.cpp)
+target_link_libraries(consumer_metrics PRIVATE presentpostures::metrics)

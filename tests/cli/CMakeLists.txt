@@ -1,0 +1,59 @@
+# Command-line tests: each runs the presentpostures program once through check_cli.cmake.
+set(cli $<TARGET_FILE:presentpostures_cli>)
+set(data ${CMAKE_CURRENT_SOURCE_DIR}/data)
+set(json_keys "shape_fit|shape_coverage|unit|std_kind")
+
+# presentpostures_add_cli_test(NAME ARGS "a|b|..." [check_cli.cmake -D settings...])
+function(presentpostures_add_cli_test name args)
+  set(defines)
+  foreach(setting IN LISTS ARGN)
+    list(APPEND defines "-D${setting}")
+  endforeach()
+  add_test(NAME ${name} COMMAND ${CMAKE_COMMAND} "-DCOMMAND=${cli}|${args}" ${defines}
+                                -P ${CMAKE_CURRENT_SOURCE_DIR}/check_cli.cmake)
+endfunction()
+
+# metrics: known distances (2-D: fit {0.1, 0.3, 0.5} with a tie, coverage {0.1, 0.3}; 3-D: fit 0.25).
+presentpostures_add_cli_test(cli_metrics_2d "metrics|${data}/trace_2d.csv|--truth|${data}/truth_2d.csv"
+  "JSON_KEYS=${json_keys}"
+  "JSON_RANGES=shape_fit.mean:0.2999999999:0.3000000001|shape_fit.std:0.1632993161:0.1632993162|shape_fit.median:0.2999999999:0.3000000001|shape_fit.p95:0.4799999999:0.4800000001|shape_fit.max:0.4999999999:0.5000000001|shape_coverage.mean:0.1999999999:0.2000000001|shape_coverage.std:0.0999999999:0.1000000001|shape_coverage.p95:0.2899999999:0.2900000001|shape_coverage.max:0.2999999999:0.3000000001"
+  "EXPECT_STDOUT=\"unit\": \"m\".*\"std_kind\": \"population\"")
+presentpostures_add_cli_test(cli_metrics_3d "metrics|${data}/trace_3d.csv|--truth|${data}/truth_3d.csv"
+  "JSON_KEYS=${json_keys}"
+  "JSON_RANGES=shape_fit.mean:0.2499999999:0.2500000001|shape_fit.std:0:0|shape_coverage.mean:0.6403882031:0.6403882033|shape_coverage.max:1.0307764064:1.0307764065")
+
+# metrics: malformed input exits 2 naming the file, the line (and column) and the problem.
+presentpostures_add_cli_test(cli_metrics_bad_number "metrics|${data}/bad_number.csv|--truth|${data}/truth_2d.csv"
+  EXPECT_RC=2 "EXPECT_STDERR=bad_number.csv:3:2: not a number: 'abc'" "EXPECT_STDOUT=^$")
+presentpostures_add_cli_test(cli_metrics_nan "metrics|${data}/trace_2d.csv|--truth|${data}/nan.csv"
+  EXPECT_RC=2 "EXPECT_STDERR=nan.csv:2:2: not a finite number")
+presentpostures_add_cli_test(cli_metrics_empty "metrics|${data}/header_only.csv|--truth|${data}/truth_2d.csv"
+  EXPECT_RC=2 "EXPECT_STDERR=header_only.csv:2: no points")
+presentpostures_add_cli_test(cli_metrics_empty_truth "metrics|${data}/trace_2d.csv|--truth|${data}/header_only.csv"
+  EXPECT_RC=2 "EXPECT_STDERR=header_only.csv:2: no points")
+presentpostures_add_cli_test(cli_metrics_bad_header "metrics|${data}/bad_header.csv|--truth|${data}/truth_2d.csv"
+  EXPECT_RC=2 "EXPECT_STDERR=bad_header.csv:1: expected header 'x,y' or 'x,y,z'")
+presentpostures_add_cli_test(cli_metrics_bad_columns "metrics|${data}/bad_columns.csv|--truth|${data}/truth_2d.csv"
+  EXPECT_RC=2 "EXPECT_STDERR=bad_columns.csv:3: expected 2 columns, got 3")
+presentpostures_add_cli_test(cli_metrics_dimensions "metrics|${data}/trace_2d.csv|--truth|${data}/truth_3d.csv"
+  EXPECT_RC=2 "EXPECT_STDERR=truth_3d.csv:1: truth has 3-D points but trace .*trace_2d.csv has 2-D points")
+presentpostures_add_cli_test(cli_metrics_missing_file "metrics|${data}/no_such_file.csv|--truth|${data}/truth_2d.csv"
+  EXPECT_RC=2 "EXPECT_STDERR=no_such_file.csv: cannot open file")
+
+# pattern: header plus the documented number of points; written files feed metrics.
+presentpostures_add_cli_test(cli_pattern_rectangle "pattern|--shape|rectangle|--size-m|0.5"
+  EXPECT_LINES=2001 "EXPECT_STDOUT=^x,y\n-0.25,-0.25\n-0.249,-0.25\n")
+presentpostures_add_cli_test(cli_pattern_circle "pattern|--shape|circle|--size-m|0.1|--spacing-mm|2"
+  EXPECT_LINES=159 "EXPECT_STDOUT=^x,y\n0.05,0\n")
+presentpostures_add_cli_test(cli_pattern_bad_shape "pattern|--shape|triangle|--size-m|0.5" EXPECT_RC=2
+  "EXPECT_STDERR=triangle")
+presentpostures_add_cli_test(cli_pattern_bad_size "pattern|--shape|circle|--size-m|-1" EXPECT_RC=2)
+presentpostures_add_cli_test(cli_pattern_too_many "pattern|--shape|circle|--size-m|1e9" EXPECT_RC=2
+  "EXPECT_STDERR=more than")
+presentpostures_add_cli_test(cli_pattern_write "pattern|--shape|circle|--size-m|0.5|-o|${CMAKE_CURRENT_BINARY_DIR}/circle.csv"
+  "EXPECT_STDOUT=^$")
+set_tests_properties(cli_pattern_write PROPERTIES FIXTURES_SETUP cli_circle)
+presentpostures_add_cli_test(cli_metrics_pattern_self
+  "metrics|${CMAKE_CURRENT_BINARY_DIR}/circle.csv|--truth|${CMAKE_CURRENT_BINARY_DIR}/circle.csv"
+  "JSON_KEYS=${json_keys}" "JSON_RANGES=shape_fit.max:0:0|shape_coverage.max:0:0")
+set_tests_properties(cli_metrics_pattern_self PROPERTIES FIXTURES_REQUIRED cli_circle)
