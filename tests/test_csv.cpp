@@ -1,5 +1,6 @@
 #include <catch2/catch.hpp>
 #include <presentpostures/io/csv.hpp>
+#include <limits>
 #include <sstream>
 
 using namespace presentpostures;
@@ -71,4 +72,16 @@ TEST_CASE("CSV header and column-count problems", "[csv]") {
   CHECK_THROWS_WITH(numbers_csv.finite_number(0), "n.csv:3:1: not a finite number: 'nan'");
   REQUIRE(numbers_csv.next_row());
   CHECK_THROWS_WITH(numbers_csv.integer(0, 0, 10), "n.csv:4:1: integer out of range [0, 10]: -4");
+}
+
+TEST_CASE("decimal milliseconds format exactly and round-trip", "[csv]") {
+  CHECK(io::format_decimal_ms(Nanoseconds(0)) == "0.000000");
+  CHECK(io::format_decimal_ms(Nanoseconds(-12000500)) == "-12.000500");
+  CHECK(io::format_decimal_ms(Nanoseconds(1)) == "0.000001");
+  CHECK(io::format_decimal_ms(Nanoseconds(std::numeric_limits<std::int64_t>::min())) == "-9223372036854.775808");
+  for (const std::int64_t ns : {std::int64_t{123456789012345}, std::int64_t{-7}, std::numeric_limits<std::int64_t>::max()}) {
+    Nanoseconds back{};
+    REQUIRE(io::parse_decimal_ms(io::format_decimal_ms(Nanoseconds(ns)), back));
+    CHECK(back.count() == ns);
+  }
 }

@@ -90,6 +90,17 @@ inline bool parse_decimal_ms(std::string_view text, Nanoseconds& value) {
   return true;
 }
 
+/// Formats integer nanoseconds as exact decimal milliseconds with six
+/// decimals ("-12.000500"): the inverse of parse_decimal_ms, no rounding.
+inline std::string format_decimal_ms(Nanoseconds t) {
+  const std::int64_t ns = t.count();
+  // Work in unsigned so that the most negative value has a magnitude.
+  const std::uint64_t magnitude = ns < 0 ? 0 - static_cast<std::uint64_t>(ns) : static_cast<std::uint64_t>(ns);
+  std::string fraction = std::to_string(magnitude % 1000000);
+  fraction.insert(0, 6 - fraction.size(), '0');
+  return (ns < 0 ? "-" : "") + std::to_string(magnitude / 1000000) + "." + fraction;
+}
+
 /// Reads a header line and then rows of fields.
 class CsvReader {
  public:

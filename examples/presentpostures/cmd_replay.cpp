@@ -1,0 +1,259 @@
+// presentpostures replay SESSION.xdf [--setup K|KW|KWA|all] [--frame-ms 10] --out DIR
+//
+// Replays a session log (pipeline/replay.hpp) and writes, per setup,
+// DIR/trace_<setup>.csv (t_ms,x,y,z: world frame, metres; nan where the
+// frame has no trace point) and DIR/motion_<setup>.bvh, plus DIR/report.json
+// and DIR/traces.svg. With a board pattern in the session, Table I goes to
+// stdout and into report.json.
+
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <presentpostures/io/bvh.hpp>
+#include <presentpostures/io/csv.hpp>
+#include <presentpostures/io/svg.hpp>
+#include <presentpostures/pipeline/replay.hpp>
+#include <string>
+#include <vector>
+
+#include "commands.hpp"
+
+namespace presentpostures::cli {
+namespace {
+
+struct ReplayCommandOptions {
+  std::string input;
+  std::string setup = "all";
+  double frame_ms = 0;
+  std::string out;
+};
+
+nlohmann::json wxyz(const Quaterniond& q) { return {q.w(), q.x(), q.y(), q.z()}; }
+
+nlohmann::json offset_json(const OffsetEstimate<double>& estimate) {
+  nlohmann::json j = {{"samples", estimate.quality.sample_count},
+                      {"max_spread_deg", estimate.quality.max_spread_deg},
+                      {"rms_spread_deg", estimate.quality.rms_spread_deg}};
+  if (estimate.offset) j["wxyz"] = wxyz(*estimate.offset);
+  if (!estimate.refusal.empty()) j["refusal"] = estimate.refusal;
+  return j;
+}
+
+nlohmann::json clock_json(const ClockEstimator& clock) {
+  const ClockDiagnostics d = clock.diagnostics();
+  nlohmann::json segments = nlohmann::json::array();
+  for (std::size_t s = 0; s < clock.segment_count(); ++s) {
+    const ClockSegment seg = clock.segment(s);
+    segments.push_back({{"first_packet", seg.first_packet},
+                        {"packets", seg.packets},
+                        {"reordered", seg.reordered},
+                        {"duplicates", seg.duplicates},
+                        {"start_ms", to_milliseconds(seg.start_time)},
+                        {"offset_ms", to_milliseconds(seg.line.offset)},
+                        {"skew_ppm", seg.line.skew_ppm()},
+                        {"skew_fitted", seg.skew_fitted},
+                        {"envelope_width_ms", to_milliseconds(seg.envelope_width)}});
+  }
+  return {{"packets", d.packets}, {"segments", segments}};
+}
+
+/// Compares the replay's estimates with the simulator's truth, when the session carries it.
+nlohmann::json truth_check(const pipeline::Replay& replay) {
+  const auto& truth = *replay.events().simulation_truth;
+  nlohmann::json out = nlohmann::json::array();
+  for (const auto& watch : replay.watches()) {
+    for (const auto& entry : truth.value("watches", nlohmann::json::array())) {
+      if (entry.value("sensor", "") != watch.identity) continue;
+      nlohmann::json check = {{"sensor", watch.identity}};
+      const auto true_bone = pipeline::detail::json_wxyz(entry["sensor_q_bone_wxyz"]);
+      const auto true_coordinate = pipeline::detail::json_wxyz(entry["world_q_earth_at_zero_wxyz"]);
+      if (watch.bone.offset && true_bone)
+        check["bone_offset_error_deg"] = detail::degrees(angular_distance(*watch.bone.offset, *true_bone));
+      if (watch.coordinate.offset && true_coordinate)
+        check["coordinate_offset_error_deg"] = detail::degrees(angular_distance(*watch.coordinate.offset, *true_coordinate));
+      if (watch.clock.segment_count() > 0) {
+        const ClockSegment seg = watch.clock.segment(0);
+        const double true_skew = entry.value("skew_ppm", 0.0);
+        check["skew_ppm"] = seg.line.skew_ppm();
+        check["true_skew_ppm"] = entry.value("host_per_sensor_skew_ppm", 0.0);
+        // Common time of the watch clock reading at host time 0 and at the session's end.
+        const double zero_ms = entry.value("timestamp_at_zero_ms", 0.0);
+        for (const double host_s : {0.0, to_milliseconds(watch.last_common) * 1e-3}) {
+          const double timestamp_ms = zero_ms + host_s * 1e3 * (1 + true_skew * 1e-6);
+          const Nanoseconds common = watch.clock.to_common(0, Nanoseconds(static_cast<std::int64_t>(std::llround(timestamp_ms * 1e6))));
+          check[host_s == 0.0 ? "clock_error_at_start_ms" : "clock_error_at_end_ms"] = to_milliseconds(common) - host_s * 1e3;
+        }
+      }
+      out.push_back(check);
+    }
+  }
+  return out;
+}
+
+void run(const ReplayCommandOptions& options) {
+  pipeline::ReplayOptions replay_options;
+  if (options.setup != "all") {
+    const auto setup = setup_from_string(options.setup);
+    if (!setup)
+      throw InputError({"command line", std::nullopt, std::nullopt, std::nullopt}, "--setup: unknown setup '" + options.setup + "'");
+    replay_options.setups = {*setup};
+  }
+  if (options.frame_ms > 0) replay_options.frame = Nanoseconds(static_cast<std::int64_t>(std::llround(options.frame_ms * 1e6)));
+  std::filesystem::create_directories(options.out);
+
+  pipeline::Replay replay(options.input, replay_options);
+  replay.prepare();
+  const auto& setups = replay_options.setups;
+  const auto frame_count = static_cast<std::size_t>(replay.frame_count());
+
+  std::vector<std::unique_ptr<std::ofstream>> trace_files, bvh_files;
+  std::vector<std::unique_ptr<io::BvhWriter<double>>> bvh;
+  for (const Setup setup : setups) {
+    const std::string name = to_string(setup);
+    trace_files.push_back(std::make_unique<std::ofstream>(options.out + "/trace_" + name + ".csv"));
+    *trace_files.back() << "t_ms,x,y,z\n";
+    bvh_files.push_back(std::make_unique<std::ofstream>(options.out + "/motion_" + name + ".bvh"));
+    bvh.push_back(std::make_unique<io::BvhWriter<double>>(*bvh_files.back(), replay.skeleton(), frame_count, replay.frame()));
+  }
+  // Board-plane polylines for the figure: points inside shape windows, broken at window edges.
+  std::vector<std::vector<std::vector<Eigen::Vector2d>>> figure(setups.size());
+  const bool board = replay.events().board.has_value() && replay.events().pattern.has_value();
+  const bool progress = isatty(STDERR_FILENO) != 0;
+  std::vector<kinect_v2::BodyPose<double>> rest(setups.size());
+  char line[160];
+  std::size_t done = 0;
+  replay.run([&](const pipeline::ReplayFrame& frame) {
+    const std::string t = io::format_decimal_ms(frame.time);
+    bool drawing = false;
+    for (const auto& w : replay.events().shape_windows)
+      if (frame.time >= w.begin && frame.time < w.end) drawing = true;
+    for (std::size_t s = 0; s < setups.size(); ++s) {
+      const auto& p = frame.trace[s].position;
+      if (p)
+        std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g\n", p->x(), p->y(), p->z());
+      else
+        std::snprintf(line, sizeof line, ",nan,nan,nan\n");
+      *trace_files[s] << t << line;
+      if (frame.body[s]) {
+        rest[s] = *frame.body[s];
+      } else if (rest[s].world_q_bone.empty()) {
+        rest[s].root_position = Eigen::Vector3d::Zero();
+        rest[s].world_q_bone = replay.skeleton().rest_pose();
+      }
+      bvh[s]->write_frame(rest[s].root_position, rest[s].world_q_bone);
+      if (board) {
+        auto& lines = figure[s];
+        if (drawing && p) {
+          if (lines.empty() || lines.back().empty()) lines.emplace_back();
+          lines.back().push_back(replay.events().board->board_from_world(*p));
+        } else if (!lines.empty() && !lines.back().empty()) {
+          lines.emplace_back();
+        }
+      }
+    }
+    if (progress && (++done % 1000 == 0 || done == frame_count))
+      std::fprintf(stderr, "\rreplay: frame %zu of %zu (%3.0f%%)", done, frame_count,
+                   100.0 * static_cast<double>(done) / static_cast<double>(std::max<std::size_t>(1, frame_count)));
+  });
+  if (progress) std::fprintf(stderr, "\n");
+  for (std::size_t s = 0; s < setups.size(); ++s) {
+    bvh[s]->finish();
+    trace_files[s]->close();
+    bvh_files[s]->close();
+    if (!*trace_files[s] || !*bvh_files[s]) throw std::runtime_error("writing the outputs in " + options.out + " failed");
+  }
+
+  nlohmann::json report;
+  report["input"] = options.input;
+  report["frame_ms"] = to_milliseconds(replay.frame());
+  report["frames"] = frame_count;
+  report["first_frame_ms"] = to_milliseconds(replay.grid().time(replay.first_frame()));
+  report["log_truncated"] = replay.io_truncated();
+  report["late_or_invalid_samples"] = replay.late_samples();
+  report["units"] = {{"position", "m"}, {"time", "ms"}, {"table1", "cm"}, {"quaternion", "w,x,y,z"}};
+  report["world"] = "Kinect camera space";
+  report["kinect"] = {{"frames", replay.kinect().frames}, {"clock", clock_json(replay.kinect().clock)}};
+  if (replay.kinect().presenter) report["kinect"]["presenter_tracking_id"] = *replay.kinect().presenter;
+  nlohmann::json lengths = nlohmann::json::object();
+  for (std::size_t b = 0; b < replay.skeleton().size(); ++b)
+    if (replay.bone_lengths().length[b]) lengths[replay.skeleton().bone(b).name] = *replay.bone_lengths().length[b];
+  report["bone_lengths_m"] = lengths;
+  nlohmann::json watches = nlohmann::json::array();
+  for (const auto& watch : replay.watches()) {
+    nlohmann::json j = {{"sensor", watch.identity}, {"packets", watch.packets}, {"clock", clock_json(watch.clock)}};
+    if (watch.role) j["role"] = to_string(*watch.role);
+    if (watch.role) j["coordinate_offset"] = offset_json(watch.coordinate);
+    if (watch.role) j["bone_offset"] = offset_json(watch.bone);
+    watches.push_back(j);
+  }
+  report["watches"] = watches;
+  if (replay.events().simulation_truth) report["simulation_check"] = truth_check(replay);
+  nlohmann::json missing = nlohmann::json::object();
+  for (std::size_t s = 0; s < setups.size(); ++s) missing[to_string(setups[s])] = replay.missing()[s];
+  report["frames_without_trace"] = missing;
+
+  if (board) {
+    nlohmann::json table = nlohmann::json::object();
+    std::printf("Table I: distance of the large rectangle and circle traces to the ground truth [cm]\n");
+    std::printf("%-6s %-10s %9s %9s %13s %13s %8s\n", "setup", "shape", "fit_mean", "fit_std", "coverage_mean",
+                "coverage_std", "points");
+    for (std::size_t s = 0; s < setups.size(); ++s) {
+      nlohmann::json entry = nlohmann::json::object();
+      for (const auto& [shape, value] : replay.table()[s]) {
+        if (shape != BoardShapeId::large_rectangle && shape != BoardShapeId::large_circle) continue;
+        const std::string name = shape == BoardShapeId::large_rectangle ? "rectangle" : "circle";
+        if (!value.metrics) {
+          entry[name] = {{"trace_points", value.trace_points}};
+          continue;
+        }
+        const auto& m = *value.metrics;
+        entry[name] = {{"fit_mean_cm", 100 * m.shape_fit.mean},
+                       {"fit_std_cm", 100 * m.shape_fit.std_dev},
+                       {"coverage_mean_cm", 100 * m.shape_coverage.mean},
+                       {"coverage_std_cm", 100 * m.shape_coverage.std_dev},
+                       {"fit_median_cm", 100 * m.shape_fit.median},
+                       {"fit_p95_cm", 100 * m.shape_fit.p95},
+                       {"fit_max_cm", 100 * m.shape_fit.max},
+                       {"trace_points", value.trace_points}};
+        std::printf("%-6s %-10s %9.2f %9.2f %13.2f %13.2f %8zu\n", to_string(setups[s]), name.c_str(),
+                    100 * m.shape_fit.mean, 100 * m.shape_fit.std_dev, 100 * m.shape_coverage.mean,
+                    100 * m.shape_coverage.std_dev, value.trace_points);
+      }
+      table[to_string(setups[s])] = entry;
+    }
+    report["table1"] = table;
+    report["table1_std_kind"] = distance_std_kind;
+
+    std::vector<std::vector<Eigen::Vector2d>> pattern;
+    for (const auto& shape : replay.events().pattern->shapes) pattern.push_back(shape.board_points);
+    std::vector<io::SvgPanel> panels{{"ground truth (board pattern)", {}, "#000000"}};
+    const char* colours[] = {"#d62728", "#1f77b4", "#2ca02c", "#9467bd"};
+    for (std::size_t s = 0; s < setups.size(); ++s)
+      panels.push_back({std::string("setup ") + to_string(setups[s]), figure[s], colours[s % 4]});
+    std::ofstream svg(options.out + "/traces.svg");
+    io::write_svg_figure(svg, pattern, panels);
+  }
+  std::ofstream(options.out + "/report.json") << report.dump(2) << '\n';
+}
+
+}  // namespace
+
+void register_replay(CLI::App& app) {
+  auto options = std::make_shared<ReplayCommandOptions>();
+  CLI::App* command = app.add_subcommand("replay", "Replay a session log: traces per setup, BVH, Table I, figure");
+  command->add_option("input", options->input, "session log (XDF)")->required()->check(CLI::ExistingFile);
+  command->add_option("--setup", options->setup, "K, KW, KWA or all")
+      ->check(CLI::IsMember({"K", "KW", "KWA", "all"}))
+      ->capture_default_str();
+  command->add_option("--frame-ms", options->frame_ms, "frame time (default: the session's, else 10)")
+      ->check(CLI::PositiveNumber);
+  command->add_option("--out", options->out, "output directory")->required();
+  command->callback([options] { run(*options); });
+}
+
+}  // namespace presentpostures::cli

@@ -1,0 +1,60 @@
+// presentpostures simulate --seed N [--setting 1|2] [--duration-s D] [--motion FILE.bvh]
+//                          -o SESSION.xdf --truth TRUTH.csv
+//
+// Writes a synthetic session (sim/simulator.hpp) as a session log and the
+// true dominant-wrist path (header t_ms,x,y,z; world frame, metres; t_ms on
+// the session log's receive clock, exact to the nanosecond).
+
+#include <cstdio>
+#include <fstream>
+#include <presentpostures/io/csv.hpp>
+#include <presentpostures/sim/simulator.hpp>
+#include <string>
+
+#include "commands.hpp"
+
+namespace presentpostures::cli {
+namespace {
+
+struct SimulateOptions {
+  sim::SimulationOptions simulation;
+  std::string output;
+  std::string truth;
+  std::string motion;
+};
+
+void run(const SimulateOptions& options) {
+  sim::Simulator simulator(options.simulation);
+  std::ofstream truth(options.truth);
+  if (!truth) throw InputError({options.truth, std::nullopt, std::nullopt, std::nullopt}, "cannot create file");
+  truth << "t_ms,x,y,z\n";
+  io::SessionLogWriter log(options.output, "simulated host clock");
+  char line[160];
+  simulator.run(log, [&](Nanoseconds t, const Eigen::Vector3d& wrist) {
+    std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g\n", wrist.x(), wrist.y(), wrist.z());
+    truth << io::format_decimal_ms(t) << line;
+  });
+  log.close();
+  truth.close();
+  if (!truth) throw std::runtime_error("writing " + options.truth + " failed");
+}
+
+}  // namespace
+
+void register_simulate(CLI::App& app) {
+  auto options = std::make_shared<SimulateOptions>();
+  CLI::App* command = app.add_subcommand("simulate", "Write a seeded synthetic session log and its ground truth");
+  command->add_option("--seed", options->simulation.seed, "random seed (same seed, same bytes)")->required();
+  command->add_option("--setting", options->simulation.setting, "1: presenter faces the Kinect, 2: faces the board")
+      ->check(CLI::IsMember({1, 2}))
+      ->capture_default_str();
+  command->add_option("--duration-s", options->simulation.duration_s,
+                      "session length; default: calibration plus five rounds of the pattern")
+      ->check(CLI::PositiveNumber);
+  command->add_option("--motion", options->motion, "drive the presenter from a recorded BVH")->check(CLI::ExistingFile);
+  command->add_option("-o,--output", options->output, "session log (XDF)")->required();
+  command->add_option("--truth", options->truth, "true wrist path CSV (t_ms,x,y,z)")->required();
+  command->callback([options] { run(*options); });
+}
+
+}  // namespace presentpostures::cli

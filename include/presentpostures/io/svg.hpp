@@ -1,0 +1,104 @@
+#pragma once
+
+/// A figure like the paper's Fig. 5: panels side by side, each showing the
+/// board pattern (grey) and one trace (coloured) in board coordinates
+/// (metres, +x right, +y up). Plain SVG 1.1, no scripts, no fonts needed
+/// beyond a generic sans-serif for the panel titles.
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <optional>
+#include <ostream>
+#include <string>
+#include <vector>
+
+namespace presentpostures::io {
+
+struct SvgPanel {
+  std::string title;
+  /// Polylines of one trace; a break between polylines is a pen lift or a gap.
+  std::vector<std::vector<Eigen::Vector2d>> polylines;
+  std::string colour = "#1f77b4";
+};
+
+struct SvgFigureOptions {
+  double panel_width_px = 420;    ///< width of one panel
+  double margin_m = 0.08;         ///< board margin around the pattern
+  double stroke_px = 1.0;
+};
+
+/// Writes the figure. `pattern` holds the pattern's outlines (board
+/// coordinates), drawn under every panel; the view box is the pattern's
+/// bounding box plus the margin, so traces that stray far are clipped.
+inline void write_svg_figure(std::ostream& out, const std::vector<std::vector<Eigen::Vector2d>>& pattern,
+                             const std::vector<SvgPanel>& panels, const SvgFigureOptions& options = {}) {
+  Eigen::Vector2d low = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector2d high = -low;
+  for (const auto& outline : pattern)
+    for (const auto& p : outline) {
+      low = low.cwiseMin(p);
+      high = high.cwiseMax(p);
+    }
+  if (!low.allFinite()) {
+    low = Eigen::Vector2d(-1, -1);
+    high = Eigen::Vector2d(1, 1);
+  }
+  low.array() -= options.margin_m;
+  high.array() += options.margin_m;
+  const Eigen::Vector2d size = high - low;
+  const double scale = options.panel_width_px / size.x();
+  const double panel_height = size.y() * scale;
+  const double title_height = 24;
+  const double width = options.panel_width_px * static_cast<double>(std::max<std::size_t>(1, panels.size()));
+  const double height = panel_height + title_height;
+
+  char buffer[128];
+  const auto point = [&](const Eigen::Vector2d& p, double x_offset) {
+    std::snprintf(buffer, sizeof buffer, "%.2f,%.2f ", x_offset + (p.x() - low.x()) * scale,
+                  title_height + (high.y() - p.y()) * scale);
+    return std::string(buffer);
+  };
+  const auto polyline = [&](const std::vector<Eigen::Vector2d>& line, double x_offset, const std::string& colour,
+                            double stroke, bool closed) {
+    if (line.size() < 2) return;
+    out << "<" << (closed ? "polygon" : "polyline") << " fill=\"none\" stroke=\"" << colour << "\" stroke-width=\""
+        << stroke << "\" points=\"";
+    for (const auto& p : line)
+      if (p.allFinite()) out << point(p, x_offset);
+    out << "\"/>\n";
+  };
+
+  std::snprintf(buffer, sizeof buffer, "%.0f", width);
+  out << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
+      << "<svg xmlns=\"http://www.w3.org/2000/svg\" version=\"1.1\" width=\"" << buffer;
+  std::snprintf(buffer, sizeof buffer, "%.0f", height);
+  out << "\" height=\"" << buffer << "\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n";
+  for (std::size_t i = 0; i < panels.size(); ++i) {
+    const double x_offset = options.panel_width_px * static_cast<double>(i);
+    std::snprintf(buffer, sizeof buffer, "%.2f", x_offset + options.panel_width_px / 2);
+    std::string title;
+    for (const char c : panels[i].title) {
+      if (c == '<') title += "&lt;";
+      else if (c == '>') title += "&gt;";
+      else if (c == '&') title += "&amp;";
+      else title += c;
+    }
+    out << "<text x=\"" << buffer << "\" y=\"17\" text-anchor=\"middle\" font-family=\"sans-serif\" font-size=\"14\">"
+        << title << "</text>\n";
+    out << "<g>\n";
+    for (const auto& outline : pattern) polyline(outline, x_offset, "#b0b0b0", 2.5, true);
+    for (const auto& line : panels[i].polylines) polyline(line, x_offset, panels[i].colour, options.stroke_px, false);
+    out << "</g>\n";
+    if (i > 0) {
+      std::snprintf(buffer, sizeof buffer, "%.2f", x_offset);
+      out << "<line x1=\"" << buffer << "\" y1=\"0\" x2=\"" << buffer << "\" y2=\"" << height
+          << "\" stroke=\"#dddddd\"/>\n";
+    }
+  }
+  out << "</svg>\n";
+}
+
+}  // namespace presentpostures::io

@@ -1,0 +1,651 @@
+#pragma once
+
+/// Replay of a session log (io/session_log.hpp) through the whole data
+/// path: clocks (eqs. 3-4) -> calibration (eqs. 1-2) -> frame grid and
+/// slerp (eqs. 5-6) -> body model and setups -> wrist traces and Table I.
+///
+/// The log is streamed three times, so memory does not depend on its
+/// length (except for the Table I trace points, see below):
+///   1. scan:      events, every sensor's clock fit, frame counts per body;
+///   2. calibrate: the watches' offsets from the alignment and default-pose
+///                 windows; bone lengths from the presenter's first tracked
+///                 frames (ReplayOptions::bone_length_frames);
+///   3. frames:    every sample mapped to common time with the final clock
+///                 fit, put in time order by a bounded reorder buffer,
+///                 resampled onto the grid, traced per setup.
+///
+/// Frames and times: the world is the Kinect camera space; frame k lies at
+/// t_k = k * frame on the common time scale (the host receive clock plus
+/// eq. 3's minimum delay), the first frame being the first at or after the
+/// earliest sample. Watches are calibrated in that world: the alignment
+/// pose is world_q_sensor_aligned from the alignment event (the board's
+/// axes in the paper's pose), the default pose is the Kinect skeleton's
+/// rest pose turned by the default-pose event's rotation (facing the board).
+///
+/// Table I: per setup, trace points inside the session's shape windows are
+/// kept (board coordinates, 16 bytes each) and measured at the end with
+/// metrics.hpp; this is the one part of memory that grows with the session
+/// (about 5 MB per setup and hour at 10 ms frames).
+///
+/// Not thread-safe; one Replay per thread. The sink callbacks run on the
+/// caller's thread, in frame order.
+
+#include <algorithm>
+#include <deque>
+#include <limits>
+#include <type_traits>
+#include <variant>
+#include <array>
+#include <cstdint>
+#include <fstream>
+#include <functional>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <presentpostures/adapters/kinect_v2.hpp>
+#include <presentpostures/calibration.hpp>
+#include <presentpostures/clock.hpp>
+#include <presentpostures/io/session_log.hpp>
+#include <presentpostures/metrics.hpp>
+#include <presentpostures/pattern.hpp>
+#include <presentpostures/resample.hpp>
+#include <presentpostures/setups.hpp>
+#include <presentpostures/skeleton.hpp>
+#include <queue>
+#include <string>
+#include <vector>
+
+namespace presentpostures::pipeline {
+
+using Vector3 = Eigen::Vector3d;
+
+/// Options with their defaults.
+struct ReplayOptions {
+  std::vector<Setup> setups{Setup::K, Setup::KW, Setup::KWA};
+  std::optional<Nanoseconds> frame;  ///< default: the session's frame_ms, else 10 ms
+  ClockModel clock_model = ClockModel::skew;
+  /// Kinect positions are interpolated only between frames at most this far apart.
+  Nanoseconds kinect_max_gap = std::chrono::milliseconds(200);
+  /// Gap policy of the orientation channels (default: the paper's, interpolate always).
+  GapPolicy gap = GapPolicy::interpolate_always();
+  KinectTraceMode kinect_mode = KinectTraceMode::forward_kinematics;
+  /// Samples are held this long (common time) to be put in order.
+  Nanoseconds reorder_horizon = std::chrono::milliseconds(500);
+  std::size_t bone_length_frames = 3000;  ///< tracked presenter frames used for bone lengths
+  CalibrationOptionsd calibration;
+};
+
+struct Window {
+  Nanoseconds begin{0}, end{0};
+  bool contains(Nanoseconds t) const { return t >= begin && t <= end; }
+};
+
+/// What the session's events say (docs/session-log.md).
+struct SessionEvents {
+  std::optional<BoardPlacement<double>> board;
+  std::optional<BoardPattern<double>> pattern;
+  std::vector<ShapeWindow> shape_windows;
+  std::optional<Window> alignment, default_pose;
+  std::optional<Quaterniond> world_q_sensor_aligned;
+  Quaterniond world_q_rest_pose = Quaterniond::Identity();  ///< turns the skeleton's rest pose for the default pose
+  std::map<std::string, OrientationSource> roles;           ///< "192.168.0.105-0" -> wrist_watch / arm_watch
+  kinect_v2::Side dominant = kinect_v2::Side::right;
+  std::optional<double> frame_ms;
+  std::optional<nlohmann::json> simulation_truth;
+  std::size_t count = 0;
+};
+
+/// One watch as the replay sees it.
+struct WatchChannel {
+  std::uint32_t stream_id = 0;
+  std::string identity;  ///< "source-sensor_id"
+  std::optional<OrientationSource> role;
+  ClockEstimator clock{ClockOptions{std::chrono::seconds(1), wrap_period_uint32_ms(), std::chrono::seconds(2), 1000.0}};
+  std::uint64_t packets = 0;
+  Nanoseconds first_common{0}, last_common{0};
+  OffsetEstimate<double> coordinate, bone;
+  std::optional<CalibratedSensord> sensor;
+};
+
+struct KinectChannel {
+  std::optional<std::uint32_t> stream_id;
+  ClockEstimator clock;
+  std::map<std::uint64_t, std::uint64_t> frames_per_body;
+  std::optional<std::uint64_t> presenter;
+  Nanoseconds first_common{0}, last_common{0};
+  std::uint64_t frames = 0;
+};
+
+/// Table I entry for one shape: mean and std (population) in metres.
+struct TableEntry {
+  std::size_t trace_points = 0;
+  std::optional<ShapeMetrics<double>> metrics;
+};
+
+/// One output frame.
+struct ReplayFrame {
+  std::int64_t index = 0;
+  Nanoseconds time{0};
+  /// Per requested setup (ReplayOptions::setups order): the wrist trace point.
+  std::vector<TracePoint<double>> trace;
+  /// Per requested setup: the whole body (nullopt until every bone has had an orientation).
+  std::vector<std::optional<kinect_v2::BodyPose<double>>> body;
+  /// Kinect tracking state of the dominant wrist at this frame (the worse of the bracketing frames).
+  kinect_v2::TrackingState wrist_state = kinect_v2::TrackingState::NotTracked;
+};
+
+namespace detail {
+
+inline Nanoseconds seconds_to_ns(double s) { return Nanoseconds(static_cast<std::int64_t>(std::llround(s * 1e9))); }
+
+inline std::optional<Quaterniond> json_wxyz(const nlohmann::json& value) {
+  if (!value.is_array() || value.size() != 4) return std::nullopt;
+  for (const auto& c : value)
+    if (!c.is_number()) return std::nullopt;
+  return safe_normalized(from_wxyz(value[0].get<double>(), value[1].get<double>(), value[2].get<double>(),
+                                   value[3].get<double>()));
+}
+
+inline std::optional<BoardShapeId> shape_from_string(const std::string& text) {
+  for (std::size_t i = 0; i < board_shape_count; ++i)
+    if (text == to_string(static_cast<BoardShapeId>(i))) return static_cast<BoardShapeId>(i);
+  return std::nullopt;
+}
+
+/// Interprets one event; unknown events are counted and kept out of the way.
+inline void read_event(SessionEvents& events, const io::SessionEvent& event, const std::string& source) {
+  ++events.count;
+  const auto fail = [&](const std::string& problem) {
+    throw InputError({source, std::nullopt, std::nullopt, std::nullopt},
+                     "event at " + std::to_string(static_cast<double>(event.time.count()) * 1e-9) + " s: " + problem);
+  };
+  nlohmann::json json = nlohmann::json::parse(event.json, nullptr, false);
+  if (json.is_discarded() || !json.is_object()) fail("not a JSON object");
+  const std::string kind = json.value("event", "");
+  const auto window = [&]() -> Window {
+    if (!json.contains("begin_s") || !json.contains("end_s") || !json["begin_s"].is_number() || !json["end_s"].is_number())
+      fail("'" + kind + "' needs numbers begin_s and end_s");
+    const Window w{seconds_to_ns(json["begin_s"].get<double>()), seconds_to_ns(json["end_s"].get<double>())};
+    if (w.end < w.begin) fail("'" + kind + "' ends before it begins");
+    return w;
+  };
+  if (kind == "session") {
+    if (json.contains("frame_ms") && json["frame_ms"].is_number()) events.frame_ms = json["frame_ms"].get<double>();
+  } else if (kind == "board") {
+    BoardPlacement<double> placement;
+    const auto q = json.contains("world_q_board_wxyz") ? json_wxyz(json["world_q_board_wxyz"]) : std::nullopt;
+    const auto& p = json.value("world_p_board", nlohmann::json());
+    if (!q || !p.is_array() || p.size() != 3) fail("'board' needs world_q_board_wxyz and world_p_board");
+    placement.world_q_board = *q;
+    placement.world_p_board = Vector3(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
+    events.board = placement;
+    if (json.value("pattern", "") == "paper") events.pattern = paper_board_pattern<double>(0.001);
+  } else if (kind == "bone_assignment") {
+    events.dominant = json.value("dominant", "right") == "left" ? kinect_v2::Side::left : kinect_v2::Side::right;
+    for (const auto& entry : json.value("assignments", nlohmann::json::array())) {
+      const std::string role = entry.value("role", "");
+      const std::string sensor = entry.value("sensor", "");
+      if (role == "wrist_watch") events.roles[sensor] = OrientationSource::wrist_watch;
+      if (role == "arm_watch") events.roles[sensor] = OrientationSource::arm_watch;
+    }
+  } else if (kind == "alignment_pose") {
+    events.alignment = window();
+    if (json.contains("world_q_sensor_aligned_wxyz")) {
+      events.world_q_sensor_aligned = json_wxyz(json["world_q_sensor_aligned_wxyz"]);
+      if (!events.world_q_sensor_aligned) fail("world_q_sensor_aligned_wxyz is not a quaternion");
+    }
+  } else if (kind == "default_pose") {
+    events.default_pose = window();
+    if (json.contains("world_q_rest_pose_wxyz")) {
+      const auto q = json_wxyz(json["world_q_rest_pose_wxyz"]);
+      if (!q) fail("world_q_rest_pose_wxyz is not a quaternion");
+      events.world_q_rest_pose = *q;
+    }
+  } else if (kind == "shape") {
+    const auto id = shape_from_string(json.value("id", ""));
+    if (!id) fail("unknown shape id");
+    const Window w = window();
+    events.shape_windows.push_back({*id, w.begin, w.end});
+  } else if (kind == "simulation_truth") {
+    events.simulation_truth = json;
+  }
+}
+
+/// Positions and states of the presenter's Kinect frames, for linear
+/// interpolation at frame times (orientations go through the resampler).
+struct KinectPositions {
+  Nanoseconds time{0};
+  std::array<Vector3, kinect_v2::joint_count> position;
+  std::array<kinect_v2::TrackingState, kinect_v2::joint_count> state;
+};
+
+template <class T>
+struct TimeOrdered {
+  Nanoseconds time;
+  std::uint64_t sequence;
+  T value;
+  bool operator>(const TimeOrdered& other) const {
+    return time != other.time ? time > other.time : sequence > other.sequence;
+  }
+};
+
+inline kinect_v2::Body to_body(const io::KinectBodySample& sample) {
+  kinect_v2::Body body;
+  body.tracking_id = sample.tracking_id;
+  for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
+    const auto& in = sample.joints[j];
+    auto& out = body.joints[j];
+    out.camera_position_m = in.position_m;
+    out.orientation_xyzw = std::array<double, 4>{in.orientation_wxyz[1], in.orientation_wxyz[2],
+                                                 in.orientation_wxyz[3], in.orientation_wxyz[0]};
+    out.tracking_state = static_cast<kinect_v2::TrackingState>(in.tracking_state);
+  }
+  return body;
+}
+
+}  // namespace detail
+
+/// A replay of one session log file.
+class Replay {
+ public:
+  using FrameSink = std::function<void(const ReplayFrame&)>;
+
+  Replay(std::string path, ReplayOptions options) : path_(std::move(path)), options_(std::move(options)) {}
+
+  /// Passes 1 and 2 (scan, calibrate). Throws InputError for a malformed log.
+  void prepare() {
+    scan();
+    calibrate();
+    prepared_ = true;
+  }
+
+  /// Pass 3: calls `sink` for every frame of the grid, in order, then computes Table I.
+  void run(const FrameSink& sink) {
+    PRESENTPOSTURES_ASSERT(prepared_, "Replay::run: call prepare() first");
+    frames_pass(sink);
+  }
+
+  const SessionEvents& events() const { return events_; }
+  const std::vector<WatchChannel>& watches() const { return watches_; }
+  const KinectChannel& kinect() const { return kinect_; }
+  const Skeleton<double>& skeleton() const { return skeleton_; }
+  const BoneLengthEstimate<double>& bone_lengths() const { return bone_lengths_; }
+  const FrameGrid& grid() const { return *grid_; }
+  Nanoseconds frame() const { return frame_; }
+  std::int64_t first_frame() const { return first_frame_; }
+  std::int64_t frame_count() const { return frame_count_; }
+  bool io_truncated() const { return truncated_; }
+  std::uint64_t late_samples() const { return late_samples_; }
+
+  /// Table I after run(): table()[setup index][shape] for the pattern's shapes.
+  const std::vector<std::vector<std::pair<BoardShapeId, TableEntry>>>& table() const { return table_; }
+  /// Per setup: frames without a trace point, and why.
+  const std::vector<std::map<std::string, std::uint64_t>>& missing() const { return missing_; }
+
+ private:
+  template <class Visitor>
+  void stream(const Visitor& visit) {
+    std::ifstream file(path_, std::ios::binary);
+    if (!file) throw InputError({path_, std::nullopt, std::nullopt, std::nullopt}, "cannot open file");
+    io::SessionLogReader reader(file, path_);
+    while (auto record = reader.next())
+      if (!visit(*record)) return;
+    truncated_ = reader.xdf().end() == io::XdfEnd::truncated;
+  }
+
+  WatchChannel& watch(const io::SessionStream& s) {
+    for (auto& w : watches_)
+      if (w.stream_id == s.stream_id) return w;
+    WatchChannel channel;
+    channel.stream_id = s.stream_id;
+    channel.identity = s.source + "-" + std::to_string(s.sensor_id);
+    watches_.push_back(std::move(channel));
+    return watches_.back();
+  }
+
+  void scan() {
+    // Per watch and segment: the latest timestamp, for the session's end.
+    std::map<std::uint32_t, std::map<std::size_t, std::pair<Nanoseconds, Nanoseconds>>> extent;
+    std::map<std::size_t, std::pair<Nanoseconds, Nanoseconds>> kinect_extent;
+    stream([&](const io::SessionRecord& record) {
+      if (const auto* event = std::get_if<io::SessionEvent>(&record.data)) {
+        detail::read_event(events_, *event, path_);
+      } else if (const auto* w = std::get_if<io::WatchSample>(&record.data)) {
+        WatchChannel& channel = watch(*record.stream);
+        ++channel.packets;
+        const Nanoseconds timestamp = std::chrono::milliseconds(w->timestamp_ms);
+        const PacketResult result = channel.clock.add(w->receive_time, timestamp);
+        auto [it, fresh] = extent[channel.stream_id].try_emplace(result.segment, timestamp, timestamp);
+        if (!fresh) it->second = {std::min(it->second.first, timestamp), std::max(it->second.second, timestamp)};
+      } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
+        if (kinect_.stream_id && *kinect_.stream_id != record.stream->stream_id) return true;
+        kinect_.stream_id = record.stream->stream_id;
+        ++kinect_.frames_per_body[k->tracking_id];
+        ++kinect_.frames;
+        const Nanoseconds ticks = from_kinect_ticks(k->relative_time_ticks);
+        const PacketResult result = kinect_.clock.add(k->receive_time, ticks);
+        auto [it, fresh] = kinect_extent.try_emplace(result.segment, ticks, ticks);
+        if (!fresh) it->second = {std::min(it->second.first, ticks), std::max(it->second.second, ticks)};
+      }
+      return true;
+    });
+    for (auto& channel : watches_) {
+      const auto role = events_.roles.find(channel.identity);
+      if (role != events_.roles.end()) channel.role = role->second;
+      bool any = false;
+      for (const auto& [segment, range] : extent[channel.stream_id]) {
+        const Nanoseconds first = channel.clock.to_common(segment, range.first, options_.clock_model);
+        const Nanoseconds last = channel.clock.to_common(segment, range.second, options_.clock_model);
+        channel.first_common = any ? std::min(channel.first_common, first) : first;
+        channel.last_common = any ? std::max(channel.last_common, last) : last;
+        any = true;
+      }
+    }
+    for (const auto& [segment, range] : kinect_extent) {
+      const bool any = segment > 0;
+      const Nanoseconds first = kinect_.clock.to_common(segment, range.first, options_.clock_model);
+      const Nanoseconds last = kinect_.clock.to_common(segment, range.second, options_.clock_model);
+      kinect_.first_common = any ? std::min(kinect_.first_common, first) : first;
+      kinect_.last_common = any ? std::max(kinect_.last_common, last) : last;
+    }
+    std::uint64_t best = 0;
+    for (const auto& [id, frames] : kinect_.frames_per_body)
+      if (frames > best) {
+        best = frames;
+        kinect_.presenter = id;
+      }
+
+    frame_ = options_.frame ? *options_.frame
+                            : Nanoseconds(static_cast<std::int64_t>(std::llround(events_.frame_ms.value_or(10.0) * 1e6)));
+    if (frame_.count() <= 0) throw InputError({path_, std::nullopt, std::nullopt, std::nullopt}, "frame time must be positive");
+    grid_ = FrameGrid(Nanoseconds(0), frame_);
+    std::optional<Nanoseconds> first, last;
+    const auto extend = [&](Nanoseconds a, Nanoseconds b) {
+      first = first ? std::min(*first, a) : a;
+      last = last ? std::max(*last, b) : b;
+    };
+    if (kinect_.presenter) extend(kinect_.first_common, kinect_.last_common);
+    for (const auto& channel : watches_)
+      if (channel.role && channel.packets > 0) extend(channel.first_common, channel.last_common);
+    if (!first) throw InputError({path_, std::nullopt, std::nullopt, std::nullopt}, "the session has no Kinect body and no assigned watch");
+    first_frame_ = grid_->first_at_or_after(*first);
+    frame_count_ = std::max<std::int64_t>(0, grid_->last_at_or_before(*last) - first_frame_ + 1);
+  }
+
+  Nanoseconds watch_common(WatchChannel& channel, ClockEstimator& replayed, const io::WatchSample& sample) const {
+    const Nanoseconds timestamp = std::chrono::milliseconds(sample.timestamp_ms);
+    const PacketResult result = replayed.add(sample.receive_time, timestamp);
+    return channel.clock.to_common(result.segment, timestamp, options_.clock_model);
+  }
+
+  void calibrate() {
+    skeleton_ = kinect_v2::skeleton<double>();
+    std::map<std::uint32_t, ClockEstimator> replayed;
+    std::map<std::uint32_t, std::pair<std::vector<Quaterniond>, std::vector<Quaterniond>>> windows;
+    std::vector<std::vector<std::optional<Vector3>>> tracked;
+    ClockEstimator kinect_replayed;
+    const Nanoseconds calibration_end =
+        std::max(events_.alignment ? events_.alignment->end : Nanoseconds(0), events_.default_pose ? events_.default_pose->end : Nanoseconds(0)) +
+        options_.reorder_horizon + std::chrono::seconds(1);
+    stream([&](const io::SessionRecord& record) {
+      if (const auto* w = std::get_if<io::WatchSample>(&record.data)) {
+        WatchChannel& channel = watch(*record.stream);
+        auto [it, fresh] = replayed.try_emplace(channel.stream_id, channel.clock.options());
+        const Nanoseconds t = watch_common(channel, it->second, *w);
+        const auto q = safe_normalized(from_wxyz<double>(w->wxyz[0], w->wxyz[1], w->wxyz[2], w->wxyz[3]));
+        if (q && events_.alignment && events_.alignment->contains(t)) windows[channel.stream_id].first.push_back(*q);
+        if (q && events_.default_pose && events_.default_pose->contains(t)) windows[channel.stream_id].second.push_back(*q);
+      } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
+        if (!kinect_.presenter || k->tracking_id != *kinect_.presenter || tracked.size() >= options_.bone_length_frames)
+          return true;
+        std::vector<std::optional<Vector3>> frame(kinect_v2::joint_count);
+        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
+          if (k->joints[j].tracking_state == 2)
+            frame[j] = Vector3(k->joints[j].position_m[0], k->joints[j].position_m[1], k->joints[j].position_m[2]);
+        tracked.push_back(std::move(frame));
+      }
+      if (record.stream->kind != io::SessionStreamKind::events) {
+        const Nanoseconds receive = std::visit([](const auto& d) -> Nanoseconds {
+          if constexpr (std::is_same_v<std::decay_t<decltype(d)>, io::SessionEvent>) return d.time;
+          else return d.receive_time;
+        }, record.data);
+        if (receive > calibration_end && tracked.size() >= options_.bone_length_frames) return false;
+      }
+      return true;
+    });
+    bone_lengths_ = estimate_bone_lengths(skeleton_, tracked);
+    apply_bone_lengths(skeleton_, bone_lengths_);
+
+    CalibrationOptionsd calibration = options_.calibration;
+    if (events_.world_q_sensor_aligned) calibration.world_q_sensor_aligned = *events_.world_q_sensor_aligned;
+    for (auto& channel : watches_) {
+      if (!channel.role) continue;
+      const std::size_t bone = kinect_v2::index(channel.role == OrientationSource::wrist_watch ? kinect_v2::wrist(events_.dominant)
+                                                                                               : kinect_v2::elbow(events_.dominant));
+      const auto& [alignment, pose] = windows[channel.stream_id];
+      channel.coordinate = estimate_coordinate_offset(alignment, calibration);
+      if (!channel.coordinate) continue;
+      const Quaterniond world_q_bone_default = events_.world_q_rest_pose * skeleton_.bone(bone).world_q_bone_rest;
+      channel.bone = estimate_bone_offset(*channel.coordinate.offset, pose, world_q_bone_default, calibration);
+      if (channel.bone) channel.sensor = CalibratedSensord(*channel.coordinate.offset, *channel.bone.offset);
+    }
+  }
+
+  /// The channel index of a watch role in the resampler: 25 wrist, 26 arm.
+  static std::size_t watch_channel_index(OrientationSource role) {
+    return role == OrientationSource::wrist_watch ? kinect_v2::joint_count : kinect_v2::joint_count + 1;
+  }
+
+  void frames_pass(const FrameSink& sink) {
+    constexpr std::size_t channel_count = kinect_v2::joint_count + 2;
+    typename StreamingResampler<double>::Options resampler_options;
+    resampler_options.gap = options_.gap;
+    resampler_options.first_frame = first_frame_;
+    StreamingResampler<double> resampler(*grid_, channel_count, resampler_options);
+
+    std::map<std::uint32_t, ClockEstimator> replayed;
+    ClockEstimator kinect_replayed(kinect_.clock.options());
+    std::priority_queue<detail::TimeOrdered<std::pair<std::size_t, Quaterniond>>,
+                        std::vector<detail::TimeOrdered<std::pair<std::size_t, Quaterniond>>>, std::greater<>>
+        orientation_queue;
+    std::priority_queue<detail::TimeOrdered<detail::KinectPositions>, std::vector<detail::TimeOrdered<detail::KinectPositions>>,
+                        std::greater<>>
+        position_queue;
+    std::deque<detail::KinectPositions> positions;  // ordered, for interpolation
+    std::uint64_t sequence = 0;
+    Nanoseconds newest{std::numeric_limits<std::int64_t>::min()};
+    std::array<Nanoseconds, channel_count> channel_last;
+    channel_last.fill(Nanoseconds(std::numeric_limits<std::int64_t>::min()));
+    std::int64_t next_frame = first_frame_;
+    const std::int64_t end_frame = first_frame_ + frame_count_;
+
+    const std::size_t setups = options_.setups.size();
+    std::vector<SetupModeld> models;
+    for (const Setup setup : options_.setups) models.emplace_back(skeleton_, setup, events_.dominant, options_.kinect_mode);
+    std::vector<std::vector<Nanoseconds>> table_times(setups);
+    std::vector<std::vector<Point3<double>>> table_points(setups);
+    missing_.assign(setups, {});
+    std::vector<std::optional<kinect_v2::BodyPose<double>>> last_body(setups);
+    ReplayFrame out;
+    out.trace.resize(setups);
+    out.body.resize(setups);
+    SetupFrame<double> setup_frame(kinect_v2::joint_count);
+    Frame<double> frame;
+    const std::size_t wrist = kinect_v2::index(kinect_v2::wrist(events_.dominant));
+
+    const auto in_any_window = [&](Nanoseconds t) {
+      for (const auto& w : events_.shape_windows)
+        if (t >= w.begin && t < w.end) return true;
+      return false;
+    };
+
+    const auto emit = [&](const Frame<double>& f) {
+      // Kinect positions: drop frames no longer needed, interpolate.
+      while (positions.size() >= 2 && positions[1].time <= f.time) positions.pop_front();
+      for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) setup_frame.kinect_position[j].reset();
+      kinect_v2::TrackingState wrist_state = kinect_v2::TrackingState::NotTracked;
+      if (positions.size() >= 2 && positions[0].time <= f.time && f.time <= positions[1].time &&
+          positions[1].time - positions[0].time <= options_.kinect_max_gap) {
+        const double s = static_cast<double>((f.time - positions[0].time).count()) /
+                         static_cast<double>(std::max<std::int64_t>(1, (positions[1].time - positions[0].time).count()));
+        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
+          setup_frame.kinect_position[j] = (1 - s) * positions[0].position[j] + s * positions[1].position[j];
+        wrist_state = std::min(positions[0].state[wrist], positions[1].state[wrist]);
+      } else if (!positions.empty() && positions[0].time == f.time) {
+        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) setup_frame.kinect_position[j] = positions[0].position[j];
+        wrist_state = positions[0].state[wrist];
+      }
+      for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
+        setup_frame.orientation(OrientationSource::kinect, j) =
+            f.status[j] == FrameStatus::valid ? std::optional<Quaterniond>(f.q[j]) : std::nullopt;
+      for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
+        const std::size_t c = watch_channel_index(role);
+        const std::size_t bone = kinect_v2::index(role == OrientationSource::wrist_watch ? kinect_v2::wrist(events_.dominant)
+                                                                                          : kinect_v2::elbow(events_.dominant));
+        setup_frame.orientation(role, bone) = f.status[c] == FrameStatus::valid ? std::optional<Quaterniond>(f.q[c]) : std::nullopt;
+      }
+      out.index = f.index;
+      out.time = f.time;
+      out.wrist_state = wrist_state;
+      const bool keep = events_.board && events_.pattern && in_any_window(f.time);
+      for (std::size_t s = 0; s < setups; ++s) {
+        out.trace[s] = models[s].trace(setup_frame);
+        if (!out.trace[s].position)
+          ++missing_[s][out.trace[s].problem == TraceProblem::anchor_position_missing ? "kinect_position_missing"
+                                                                                       : "orientation_missing"];
+        else if (keep) {
+          table_times[s].push_back(f.time);
+          table_points[s].push_back(*out.trace[s].position);
+        }
+        out.body[s] = body_pose(models[s], setup_frame, last_body[s]);
+        last_body[s] = out.body[s];
+      }
+      sink(out);
+    };
+
+    const auto drain = [&](Nanoseconds until) {
+      while (!orientation_queue.empty() && orientation_queue.top().time < until) {
+        const auto& item = orientation_queue.top();
+        const std::size_t c = item.value.first;
+        if (item.time <= channel_last[c]) {
+          ++late_samples_;
+          fprintf(stderr, "late c=%zu t=%lld last=%lld newest=%lld\n", c, (long long)item.time.count(), (long long)channel_last[c].count(), (long long)newest.count());
+        }
+        else if (resampler.push(c, item.time, item.value.second) == SampleStatus::accepted) channel_last[c] = item.time;
+        orientation_queue.pop();
+      }
+      while (!position_queue.empty() && position_queue.top().time < until) {
+        if (positions.empty() || position_queue.top().time > positions.back().time) positions.push_back(position_queue.top().value);
+        position_queue.pop();
+      }
+      while (next_frame < end_frame && resampler.pull(frame)) {
+        emit(frame);
+        ++next_frame;
+      }
+    };
+
+    stream([&](const io::SessionRecord& record) {
+      if (const auto* w = std::get_if<io::WatchSample>(&record.data)) {
+        WatchChannel& channel = watch(*record.stream);
+        auto [it, fresh] = replayed.try_emplace(channel.stream_id, channel.clock.options());
+        const Nanoseconds t = watch_common(channel, it->second, *w);
+        if (!channel.role || !channel.sensor) return true;
+        const auto q = safe_normalized(from_wxyz<double>(w->wxyz[0], w->wxyz[1], w->wxyz[2], w->wxyz[3]));
+        if (!q) {
+          ++late_samples_;
+          return true;
+        }
+        orientation_queue.push({t, sequence++, {watch_channel_index(*channel.role), channel.sensor->world_q_bone(*q)}});
+        newest = std::max(newest, t);
+      } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
+        if (!kinect_.presenter || k->tracking_id != *kinect_.presenter) return true;
+        const Nanoseconds ticks = from_kinect_ticks(k->relative_time_ticks);
+        const PacketResult result = kinect_replayed.add(k->receive_time, ticks);
+        const Nanoseconds t = kinect_.clock.to_common(result.segment, ticks, options_.clock_model);
+        detail::KinectPositions p;
+        p.time = t;
+        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
+          const auto& joint = k->joints[j];
+          p.position[j] = Vector3(joint.position_m[0], joint.position_m[1], joint.position_m[2]);
+          p.state[j] = static_cast<kinect_v2::TrackingState>(joint.tracking_state);
+          if (kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))) continue;
+          const auto q = safe_normalized(from_wxyz(joint.orientation_wxyz[0], joint.orientation_wxyz[1],
+                                                   joint.orientation_wxyz[2], joint.orientation_wxyz[3]));
+          if (q) orientation_queue.push({t, sequence++, {j, *q}});
+        }
+        position_queue.push({t, sequence++, p});
+        newest = std::max(newest, t);
+      }
+      drain(newest - options_.reorder_horizon);
+      return true;
+    });
+    drain(Nanoseconds(std::numeric_limits<std::int64_t>::max()));
+    resampler.close_all();
+    while (next_frame < end_frame && resampler.pull(frame)) {
+      emit(frame);
+      ++next_frame;
+    }
+    // Frames the channels never determined (the grid outlasts every sample) are still emitted, empty.
+    for (; next_frame < end_frame; ++next_frame) {
+      frame.index = next_frame;
+      frame.time = grid_->time(next_frame);
+      frame.q.assign(channel_count, Quaterniond(NAN, NAN, NAN, NAN));
+      frame.status.assign(channel_count, FrameStatus::after_last);
+      emit(frame);
+    }
+    compute_table(table_times, table_points);
+  }
+
+  /// The whole body of a setup: each bone from its source, else from the
+  /// Kinect; leaves (no orientation of their own) follow their parent; a
+  /// bone with nothing keeps the previous frame's orientation.
+  std::optional<kinect_v2::BodyPose<double>> body_pose(const SetupModeld& model, const SetupFrame<double>& frame,
+                                                       const std::optional<kinect_v2::BodyPose<double>>& previous) const {
+    const std::size_t root = kinect_v2::index(kinect_v2::JointType::SpineBase);
+    if (!frame.kinect_position[root] && !previous) return std::nullopt;
+    kinect_v2::BodyPose<double> pose;
+    pose.root_position = frame.kinect_position[root] ? *frame.kinect_position[root] : previous->root_position;
+    pose.world_q_bone.resize(kinect_v2::joint_count);
+    const auto resolved = model.orientations(frame);
+    for (const std::size_t b : skeleton_.evaluation_order()) {
+      std::optional<Quaterniond> q = resolved[b];
+      if (!q) q = frame.orientation(OrientationSource::kinect, b);
+      if (!q && kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(b)) && skeleton_.bone(b).parent != no_parent)
+        q = pose.world_q_bone[skeleton_.bone(b).parent];
+      if (!q && previous) q = previous->world_q_bone[b];
+      if (!q) return std::nullopt;
+      pose.world_q_bone[b] = *q;
+      pose.derived[b] = !resolved[b].has_value();
+    }
+    return pose;
+  }
+
+  void compute_table(const std::vector<std::vector<Nanoseconds>>& times, const std::vector<std::vector<Point3<double>>>& points) {
+    table_.assign(options_.setups.size(), {});
+    if (!events_.board || !events_.pattern) return;
+    for (std::size_t s = 0; s < options_.setups.size(); ++s) {
+      const BoardMetrics<double> metrics =
+          board_metrics_by_windows(times[s], points[s], *events_.board, *events_.pattern, events_.shape_windows);
+      for (const auto& shape : metrics.shapes) table_[s].push_back({shape.shape, {shape.trace_points, shape.metrics}});
+    }
+  }
+
+  std::string path_;
+  ReplayOptions options_;
+  SessionEvents events_;
+  std::vector<WatchChannel> watches_;
+  KinectChannel kinect_;
+  Skeleton<double> skeleton_;
+  BoneLengthEstimate<double> bone_lengths_;
+  std::optional<FrameGrid> grid_;
+  Nanoseconds frame_{0};
+  std::int64_t first_frame_ = 0;
+  std::int64_t frame_count_ = 0;
+  bool prepared_ = false;
+  bool truncated_ = false;
+  std::uint64_t late_samples_ = 0;
+  std::vector<std::vector<std::pair<BoardShapeId, TableEntry>>> table_;
+  std::vector<std::map<std::string, std::uint64_t>> missing_;
+};
+
+}  // namespace presentpostures::pipeline
