@@ -8,5 +8,7 @@
 #include <presentpostures/error.hpp>
 #include <presentpostures/pattern.hpp>
 #include <presentpostures/quaternion.hpp>
+#include <presentpostures/setups.hpp>
+#include <presentpostures/skeleton.hpp>
 #include <presentpostures/time.hpp>
 #include <presentpostures/version.hpp>
