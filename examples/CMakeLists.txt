@@ -9,6 +9,7 @@ endif()
 add_executable(presentpostures_cli
   presentpostures/main.cpp
   presentpostures/cmd_info.cpp
+  presentpostures/cmd_kinect.cpp
   presentpostures/cmd_calibrate.cpp
   presentpostures/cmd_metrics.cpp
   presentpostures/cmd_pattern.cpp)

@@ -10,6 +10,7 @@ namespace presentpostures::cli {
 
 void register_calibrate(CLI::App& app);
 void register_info(CLI::App& app);
+void register_kinect(CLI::App& app);
 void register_metrics(CLI::App& app);
 void register_pattern(CLI::App& app);
 

@@ -12,6 +12,7 @@ int main(int argc, char** argv) {
 
   presentpostures::cli::register_calibrate(app);
   presentpostures::cli::register_info(app);
+  presentpostures::cli::register_kinect(app);
   presentpostures::cli::register_metrics(app);
   presentpostures::cli::register_pattern(app);
 
