@@ -9,11 +9,13 @@
 // stdout, or one JSON object with --json. A file corrupt in the middle
 // prints what was read before the problem, then fails with the byte offset.
 //
-// Clock diagnostics, per restart segment of a sensor clock: delay_n =
-// t_receive,n - t_timestamp,n; the paper's eq. (3) start time is the minimum
-// delay. The spread above it (mean, max) shows the network jitter, and the
-// skew in ppm is the least-squares slope of the per-10-s-window minimum
-// delays against sensor time (a lower-envelope estimate; needs 3 windows).
+// Clock diagnostics come from the clock model (clock.hpp, issue 3), fed
+// with (receive time, sensor time stamp) of every sample: per restart/wrap
+// segment the paper's eq. (3) start time (minimum delay), the skew-aware
+// lower-envelope line (offset, skew in ppm, fitted once the segment spans
+// 2 s), the envelope width (the largest delay above that line: network
+// jitter), reordered and duplicate packets, and the implausible-skew flag.
+// Loss is estimated from sensor time stamp steps against the median period.
 
 #include <algorithm>
 #include <cmath>
@@ -25,6 +27,7 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <presentpostures/clock.hpp>
 #include <presentpostures/io/session_log.hpp>
 #include <string>
 #include <vector>
@@ -40,52 +43,9 @@ struct InfoOptions {
   bool json = false;
 };
 
-constexpr std::int64_t skew_window_ns = 10'000'000'000;
-constexpr std::size_t max_segments_kept = 32;
-
-/// Statistics of one restart segment of a sensor clock.
-struct Segment {
-  std::uint64_t first_sample = 0;
-  std::uint64_t samples = 0;
-  std::int64_t min_delay_ns = std::numeric_limits<std::int64_t>::max();
-  std::int64_t max_delay_ns = std::numeric_limits<std::int64_t>::min();
-  long double delay_sum_ns = 0;
-  // Lower envelope: the minimum delay of each 10-s window of sensor time.
-  std::int64_t window_start_ns = 0;
-  std::vector<std::pair<std::int64_t, std::int64_t>> window_minima;  // (sensor time, delay)
-
-  void add(std::int64_t sensor_ns, std::int64_t delay_ns) {
-    if (samples == 0) window_start_ns = sensor_ns;
-    ++samples;
-    min_delay_ns = std::min(min_delay_ns, delay_ns);
-    max_delay_ns = std::max(max_delay_ns, delay_ns);
-    delay_sum_ns += static_cast<long double>(delay_ns);
-    const std::int64_t window = (sensor_ns - window_start_ns) / skew_window_ns;
-    if (window_minima.empty() || window > (window_minima.back().first - window_start_ns) / skew_window_ns)
-      window_minima.emplace_back(sensor_ns, delay_ns);
-    else if (delay_ns < window_minima.back().second)
-      window_minima.back() = {sensor_ns, delay_ns};
-  }
-
-  std::optional<double> skew_ppm() const {
-    if (window_minima.size() < 3) return std::nullopt;
-    long double mx = 0, my = 0;
-    for (const auto& [x, y] : window_minima) {
-      mx += static_cast<long double>(x);
-      my += static_cast<long double>(y);
-    }
-    const auto n = static_cast<long double>(window_minima.size());
-    mx /= n;
-    my /= n;
-    long double sxy = 0, sxx = 0;
-    for (const auto& [x, y] : window_minima) {
-      sxy += (static_cast<long double>(x) - mx) * (static_cast<long double>(y) - my);
-      sxx += (static_cast<long double>(x) - mx) * (static_cast<long double>(x) - mx);
-    }
-    if (sxx <= 0) return std::nullopt;
-    return static_cast<double>(sxy / sxx * 1e6L);
-  }
-};
+/// Segments analysed per stream (each costs a few hundred bytes); a file
+/// with more restarts than that is reported as such.
+constexpr std::size_t max_clock_segments = 256;
 
 struct StreamStats {
   io::SessionStream stream;
@@ -101,15 +61,12 @@ struct StreamStats {
   std::optional<std::string> inexact_time_stamps;
 
   // Sensor clock (watch: timestamp_ms, Kinect: RelativeTime).
-  bool has_sensor_clock = false;
+  std::optional<ClockEstimator> clock;
+  bool clock_capped = false;
   std::optional<std::int64_t> last_sensor_ns;
-  std::uint64_t sensor_backwards = 0;
-  std::uint64_t sensor_repeats = 0;
   std::vector<std::int64_t> first_steps;  ///< the first positive steps, to find the period
   std::int64_t period_ns = 0;
   std::uint64_t lost = 0;
-  std::uint64_t segment_count = 0;
-  std::vector<Segment> segments;
 
   void add_step(std::int64_t step) {
     if (period_ns == 0) {
@@ -133,27 +90,17 @@ struct StreamStats {
     return periods > 1 ? static_cast<std::uint64_t>(periods - 1) : 0;
   }
 
-  void add_sensor_time(std::int64_t sensor_ns, std::int64_t receive_ns) {
-    has_sensor_clock = true;
-    // A step back of more than a second is a restart (or a uint32 wrap);
-    // a smaller one is reordering.
-    const bool restart = last_sensor_ns && sensor_ns < *last_sensor_ns - 1'000'000'000;
-    if (!last_sensor_ns || restart) {
-      ++segment_count;
-      if (segments.size() < max_segments_kept) {
-        Segment segment;
-        segment.first_sample = samples - 1;
-        segments.push_back(segment);
-      }
-    } else if (sensor_ns < *last_sensor_ns) {
-      ++sensor_backwards;
-    } else if (sensor_ns == *last_sensor_ns) {
-      ++sensor_repeats;
-    } else {
-      add_step(sensor_ns - *last_sensor_ns);
+  void add_sensor_time(std::int64_t sensor_ns, std::int64_t receive_ns, bool uint32_ms) {
+    if (!clock) {
+      ClockOptions options;
+      if (uint32_ms) options.wrap_period = wrap_period_uint32_ms();
+      clock.emplace(options);
     }
-    if (segment_count <= max_segments_kept) segments.back().add(sensor_ns, receive_ns - sensor_ns);
+    if (last_sensor_ns && sensor_ns > *last_sensor_ns && sensor_ns - *last_sensor_ns <= 1'000'000'000)
+      add_step(sensor_ns - *last_sensor_ns);
     last_sensor_ns = sensor_ns;
+    if (clock->segment_count() >= max_clock_segments) clock_capped = true;
+    if (!clock_capped) clock->add(Nanoseconds(receive_ns), Nanoseconds(sensor_ns));
   }
 };
 
@@ -202,29 +149,27 @@ void print_text(const std::string& path, const io::XdfReader& reader, const std:
       std::printf("  receive gaps: max %.3f ms, %llu over %.6g ms, %llu backwards\n", s.max_gap_s * 1e3,
                   static_cast<unsigned long long>(s.gaps_over), options.gap_ms,
                   static_cast<unsigned long long>(s.receive_backwards));
-    if (s.has_sensor_clock) {
+    if (s.clock) {
+      const ClockDiagnostics d = s.clock->diagnostics();
       std::printf(
-          "  sensor clock: period %.3f ms, lost %llu (%.2f%%), backwards %llu, repeated %llu, segments "
-          "%llu\n",
+          "  sensor clock: period %.3f ms, lost %llu (%.2f%%), reordered %zu, duplicates %zu, segments %zu "
+          "(restarts %zu, wraps %zu)%s%s\n",
           static_cast<double>(s.period_ns) * 1e-6, static_cast<unsigned long long>(s.lost),
           s.samples + s.lost > 0
               ? 100.0 * static_cast<double>(s.lost) / static_cast<double>(s.samples + s.lost)
               : 0.0,
-          static_cast<unsigned long long>(s.sensor_backwards),
-          static_cast<unsigned long long>(s.sensor_repeats),
-          static_cast<unsigned long long>(s.segment_count));
-      for (std::size_t k = 0; k < s.segments.size(); ++k) {
-        const Segment& g = s.segments[k];
-        const double mean_above = static_cast<double>(g.delay_sum_ns / static_cast<long double>(g.samples)) -
-                                  static_cast<double>(g.min_delay_ns);
-        const auto skew = g.skew_ppm();
-        std::printf(
-            "  clock segment %zu (from sample %llu, %llu samples): eq.3 start %.6f ms, delay above it mean "
-            "%.3f ms max %.3f ms, skew %s\n",
-            k, static_cast<unsigned long long>(g.first_sample), static_cast<unsigned long long>(g.samples),
-            static_cast<double>(g.min_delay_ns) * 1e-6, mean_above * 1e-6,
-            static_cast<double>(g.max_delay_ns - g.min_delay_ns) * 1e-6,
-            skew ? (std::to_string(*skew) + " ppm").c_str() : "n/a (< 3 windows of 10 s)");
+          d.reordered, d.duplicates, d.segments, d.restarts, d.wraps,
+          d.implausible_skew ? ", IMPLAUSIBLE SKEW (unit mix-up?)" : "",
+          s.clock_capped ? ", analysis stopped at the segment cap" : "");
+      for (std::size_t k = 0; k < s.clock->segment_count(); ++k) {
+        const ClockSegment g = s.clock->segment(k);
+        std::printf("  clock segment %zu (%s at sample %zu, %zu samples): eq.3 start %.6f ms; skew model ", k,
+                    to_string(g.opened_by), g.first_packet, g.packets, to_milliseconds(g.start_time));
+        if (g.skew_fitted)
+          std::printf("offset %.6f ms, skew %+.3f ppm, envelope width %.3f ms\n",
+                      to_milliseconds(g.line.offset), g.line.skew_ppm(), to_milliseconds(g.envelope_width));
+        else
+          std::printf("not fitted (span < 2 s), envelope width %.3f ms\n", to_milliseconds(g.envelope_width));
       }
     }
     if (s.clock_offsets > 0)
@@ -272,18 +217,27 @@ nlohmann::json to_json(const std::string& path, const io::XdfReader& reader,
       js["source"] = s.stream.source;
       js["sensor_id"] = s.stream.sensor_id;
     }
-    if (s.has_sensor_clock) {
+    if (s.clock) {
+      const ClockDiagnostics d = s.clock->diagnostics();
       js["period_ms"] = static_cast<double>(s.period_ns) * 1e-6;
       js["lost"] = s.lost;
-      js["sensor_backwards"] = s.sensor_backwards;
+      js["reordered"] = d.reordered;
+      js["duplicates"] = d.duplicates;
+      js["restarts"] = d.restarts;
+      js["wraps"] = d.wraps;
+      js["implausible_skew"] = d.implausible_skew;
       js["segments"] = nlohmann::json::array();
-      for (const Segment& g : s.segments) {
-        nlohmann::json jg{
-            {"first_sample", g.first_sample},
-            {"samples", g.samples},
-            {"start_ms", static_cast<double>(g.min_delay_ns) * 1e-6},
-            {"max_delay_above_start_ms", static_cast<double>(g.max_delay_ns - g.min_delay_ns) * 1e-6}};
-        if (const auto skew = g.skew_ppm()) jg["skew_ppm"] = *skew;
+      for (std::size_t k = 0; k < s.clock->segment_count(); ++k) {
+        const ClockSegment g = s.clock->segment(k);
+        nlohmann::json jg{{"opened_by", to_string(g.opened_by)},
+                          {"first_sample", g.first_packet},
+                          {"samples", g.packets},
+                          {"start_ms", to_milliseconds(g.start_time)},
+                          {"envelope_width_ms", to_milliseconds(g.envelope_width)}};
+        if (g.skew_fitted) {
+          jg["offset_ms"] = to_milliseconds(g.line.offset);
+          jg["skew_ppm"] = g.line.skew_ppm();
+        }
         js["segments"].push_back(jg);
       }
     }
@@ -345,7 +299,8 @@ void run(const InfoOptions& options) {
             const double sensor = chunk->values[i * channels];
             const double unit_ns = s.stream.kind == io::SessionStreamKind::watch ? 1e6 : 100.0;
             if (std::isfinite(sensor) && std::fabs(sensor * unit_ns) < 9.2e18)
-              s.add_sensor_time(static_cast<std::int64_t>(sensor * unit_ns), io::from_xdf_seconds(t).count());
+              s.add_sensor_time(static_cast<std::int64_t>(sensor * unit_ns), io::from_xdf_seconds(t).count(),
+                                s.stream.kind == io::SessionStreamKind::watch);
           }
           if (s.stream.kind == io::SessionStreamKind::events) events.emplace_back(t, chunk->strings[i]);
         }
