@@ -24,20 +24,33 @@
 ///   1.0, forward -Z, up Y) shows the body upright in metres; a presenter
 ///   facing the Kinect faces Blender's front view.
 ///
-/// A BVH reader, the inverse of this writer, belongs in this header too.
+/// Reading (read_bvh, BvhMotion): any BVH file (ROOT/JOINT/End Site,
+/// OFFSET, CHANNELS with the six channel names in any order, MOTION with
+/// Frames, Frame Time and one row per frame), kept whole in memory, and
+/// forward kinematics with the BVH semantics (see BvhMotion::pose).
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <array>
+#include <charconv>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <cstdio>
+#include <fstream>
+#include <istream>
+#include <iterator>
 #include <limits>
+#include <optional>
 #include <ostream>
 #include <presentpostures/error.hpp>
 #include <presentpostures/quaternion.hpp>
 #include <presentpostures/skeleton.hpp>
 #include <presentpostures/time.hpp>
 #include <string>
+#include <string_view>
+#include <unordered_set>
+#include <utility>
 #include <vector>
 
 namespace presentpostures::io {
@@ -197,6 +210,398 @@ void write_bvh(std::ostream& out, const Skeleton<Scalar>& skeleton, const std::v
   BvhWriter<Scalar> writer(out, skeleton, poses.size(), frame_time);
   for (const auto& pose : poses) writer.write_frame(pose.root_position, pose.world_q_bone);
   writer.finish();
+}
+
+// ---------------------------------------------------------------------------
+// Reading
+
+/// The six BVH channel names.
+enum class BvhChannel : std::uint8_t {
+  x_position,
+  y_position,
+  z_position,
+  x_rotation,
+  y_rotation,
+  z_rotation
+};
+
+inline bool is_rotation(BvhChannel channel) { return channel >= BvhChannel::x_rotation; }
+
+/// Axis index (0 x, 1 y, 2 z) of a channel.
+inline Eigen::Index channel_axis(BvhChannel channel) { return static_cast<Eigen::Index>(channel) % 3; }
+
+/// One joint of a BVH hierarchy (file units, as written).
+template <class Scalar>
+struct BvhJoint {
+  std::string name;
+  std::size_t parent = no_parent;  ///< index into BvhMotion::joints
+  Eigen::Matrix<Scalar, 3, 1> offset = Eigen::Matrix<Scalar, 3, 1>::Zero();
+  std::vector<BvhChannel> channels;                     ///< in file order
+  std::size_t first_column = 0;                         ///< column of channels[0] in a motion row
+  std::optional<Eigen::Matrix<Scalar, 3, 1>> end_site;  ///< End Site OFFSET, if the joint has one
+};
+
+/// Forward kinematics of one frame, in the file's units and frame.
+template <class Scalar>
+struct BvhFramePose {
+  std::vector<Eigen::Matrix<Scalar, 3, 1>> position;                 ///< each joint's origin
+  std::vector<Quaternion<Scalar>> world_q_joint;                     ///< each joint's global rotation
+  std::vector<std::optional<Eigen::Matrix<Scalar, 3, 1>>> end_site;  ///< End Site positions
+};
+
+/// A whole BVH file: the hierarchy (parents before children, in file order)
+/// and the motion values (frame_count rows of channel_count numbers, as in
+/// the file: rotations in degrees, positions in file units).
+template <class Scalar>
+struct BvhMotion {
+  using Vector3 = Eigen::Matrix<Scalar, 3, 1>;
+
+  std::vector<BvhJoint<Scalar>> joints;
+  std::size_t channel_count = 0;
+  std::size_t frame_count = 0;
+  double frame_time_s = 0;  ///< as written (seconds)
+  std::vector<Scalar> values;
+
+  std::optional<std::size_t> find(std::string_view name) const {
+    for (std::size_t j = 0; j < joints.size(); ++j)
+      if (joints[j].name == name) return j;
+    return std::nullopt;
+  }
+
+  /// The frame time rounded to the nanosecond.
+  Nanoseconds frame_time() const {
+    return Nanoseconds(static_cast<std::int64_t>(std::llround(frame_time_s * 1e9)));
+  }
+
+  Scalar value(std::size_t frame, std::size_t column) const {
+    PRESENTPOSTURES_ASSERT(frame < frame_count && column < channel_count, "BvhMotion::value: out of range");
+    return values[frame * channel_count + column];
+  }
+
+  /// Joint j's transform relative to its parent at `frame`: translation
+  /// OFFSET + (position channels) and rotation R = R_c1 * R_c2 * ... over
+  /// the rotation channels in the listed order (intrinsic, degrees in the
+  /// file). Files give joints with position channels (the root) a zero
+  /// OFFSET, so "added to OFFSET" and "replacing OFFSET" agree on them.
+  std::pair<Vector3, Quaternion<Scalar>> local(std::size_t frame, std::size_t j) const {
+    const BvhJoint<Scalar>& joint = joints.at(j);
+    Vector3 translation = joint.offset;
+    Quaternion<Scalar> rotation = Quaternion<Scalar>::Identity();
+    const Scalar radians_per_degree = Scalar(3.141592653589793238462643383279502884L / 180);
+    for (std::size_t c = 0; c < joint.channels.size(); ++c) {
+      const BvhChannel channel = joint.channels[c];
+      const Scalar v = value(frame, joint.first_column + c);
+      if (is_rotation(channel))
+        rotation = rotation * Quaternion<Scalar>(Eigen::AngleAxis<Scalar>(
+                                  v * radians_per_degree, Vector3::Unit(channel_axis(channel))));
+      else
+        translation(channel_axis(channel)) += v;
+    }
+    return {translation, rotation.normalized()};
+  }
+
+  /// Forward kinematics (BVH semantics): joint global = parent global *
+  /// T(translation) * R, so p_j = p_parent + G_parent * translation_j and
+  /// G_j = G_parent * R_j; an End Site sits at p_j + G_j * its OFFSET.
+  BvhFramePose<Scalar> pose(std::size_t frame) const {
+    BvhFramePose<Scalar> out;
+    out.position.resize(joints.size());
+    out.world_q_joint.resize(joints.size());
+    out.end_site.resize(joints.size());
+    for (std::size_t j = 0; j < joints.size(); ++j) {
+      const auto [translation, rotation] = local(frame, j);
+      const std::size_t parent = joints[j].parent;
+      if (parent == no_parent) {
+        out.position[j] = translation;
+        out.world_q_joint[j] = rotation;
+      } else {
+        out.position[j] = out.position[parent] + out.world_q_joint[parent] * translation;
+        out.world_q_joint[j] = Quaternion<Scalar>((out.world_q_joint[parent] * rotation).normalized());
+      }
+      if (joints[j].end_site) out.end_site[j] = out.position[j] + out.world_q_joint[j] * *joints[j].end_site;
+    }
+    return out;
+  }
+};
+
+namespace detail {
+
+/// Whitespace-separated tokens with their positions; braces are tokens of their own.
+class BvhTokens {
+ public:
+  struct Token {
+    std::string_view text;  ///< empty at the end of the input
+    std::uint64_t line = 1, column = 1, byte = 0;
+  };
+
+  BvhTokens(std::string_view text, std::string source) : text_(text), source_(std::move(source)) {}
+
+  Token next() {
+    while (at_ < text_.size() && is_space(text_[at_])) advance();
+    Token token{{}, line_, column_, at_};
+    const std::size_t begin = at_;
+    if (at_ < text_.size() && (text_[at_] == '{' || text_[at_] == '}')) {
+      advance();
+    } else {
+      while (at_ < text_.size() && !is_space(text_[at_]) && text_[at_] != '{' && text_[at_] != '}') advance();
+    }
+    token.text = text_.substr(begin, at_ - begin);
+    return token;
+  }
+
+  std::size_t remaining() const { return text_.size() - at_; }
+
+  [[noreturn]] void fail(const Token& at, const std::string& problem) const {
+    throw InputError({source_, at.line, at.column, at.byte}, problem);
+  }
+
+  /// `what` as a printable token (control bytes and long tokens shortened).
+  static std::string quoted(std::string_view what) {
+    if (what.empty()) return "the end of the file";
+    std::string out = "'";
+    for (const char c : what.substr(0, 40))
+      out += (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) ? '?' : c;
+    return out + (what.size() > 40 ? "...'" : "'");
+  }
+
+  Token expect(std::string_view word, const char* context) {
+    const Token token = next();
+    if (token.text != word)
+      fail(token,
+           std::string("expected '") + std::string(word) + "' " + context + ", found " + quoted(token.text));
+    return token;
+  }
+
+  template <class Scalar>
+  Scalar number(const char* what) {
+    const Token token = next();
+    double value = 0;
+    const char* first = token.text.data();
+    const char* last = first + token.text.size();
+    // from_chars rejects a leading '+'; BVH writers sometimes emit one.
+    if (first != last && *first == '+') ++first;
+    const auto [end, error] = std::from_chars(first, last, value);
+    if (token.text.empty() || error != std::errc() || end != last || !std::isfinite(value) ||
+        std::abs(value) > static_cast<double>(std::numeric_limits<Scalar>::max()))
+      fail(token, std::string("expected a finite number (") + what + "), found " + quoted(token.text));
+    return static_cast<Scalar>(value);
+  }
+
+  std::size_t count(const char* what, std::size_t maximum) {
+    const Token token = next();
+    std::size_t value = 0;
+    const auto [end, error] =
+        std::from_chars(token.text.data(), token.text.data() + token.text.size(), value);
+    if (token.text.empty() || error != std::errc() || end != token.text.data() + token.text.size() ||
+        value > maximum)
+      fail(token, std::string("expected a count from 0 to ") + std::to_string(maximum) + " (" + what +
+                      "), found " + quoted(token.text));
+    return value;
+  }
+
+ private:
+  static bool is_space(char c) {
+    return c == ' ' || c == '\t' || c == '\n' || c == '\r' || c == '\f' || c == '\v';
+  }
+  void advance() {
+    if (text_[at_] == '\n') {
+      ++line_;
+      column_ = 1;
+    } else {
+      ++column_;
+    }
+    ++at_;
+  }
+
+  std::string_view text_;
+  std::string source_;
+  std::size_t at_ = 0;
+  std::uint64_t line_ = 1, column_ = 1;
+};
+
+inline std::optional<BvhChannel> bvh_channel(std::string_view name) {
+  static constexpr std::array<const char*, 6> names = {"Xposition", "Yposition", "Zposition",
+                                                       "Xrotation", "Yrotation", "Zrotation"};
+  for (std::size_t i = 0; i < names.size(); ++i)
+    if (name == names[i]) return static_cast<BvhChannel>(i);
+  return std::nullopt;
+}
+
+}  // namespace detail
+
+/// Parses a whole BVH text. `source` names it in errors. Malformed input
+/// (unknown keywords, missing braces or OFFSET/CHANNELS, bad or non-finite
+/// numbers, a motion row with too few or too many values, fewer or more
+/// rows than Frames declares) throws InputError with the line, column and
+/// byte of the offending token. Frames is checked against the bytes left
+/// before anything is allocated for it. The hierarchy is parsed without
+/// recursion, so deep nesting cannot exhaust the stack.
+template <class Scalar>
+BvhMotion<Scalar> parse_bvh(std::string_view text, const std::string& source) {
+  using Vector3 = Eigen::Matrix<Scalar, 3, 1>;
+  using Token = detail::BvhTokens::Token;
+  detail::BvhTokens tokens(text, source);
+  BvhMotion<Scalar> motion;
+  const auto offset = [&] {
+    const Scalar x = tokens.number<Scalar>("OFFSET x");
+    const Scalar y = tokens.number<Scalar>("OFFSET y");
+    return Vector3(x, y, tokens.number<Scalar>("OFFSET z"));
+  };
+
+  tokens.expect("HIERARCHY", "at the start of a BVH file");
+  Token token = tokens.next();
+  if (token.text != "ROOT")
+    tokens.fail(token, "expected 'ROOT', found " + detail::BvhTokens::quoted(token.text));
+  // Open joints, innermost last; each must see OFFSET and CHANNELS before it closes.
+  struct Open {
+    std::size_t joint;
+    bool has_offset = false, has_channels = false;
+  };
+  std::vector<Open> open;
+  std::unordered_set<std::string_view> names;
+  while (token.text == "ROOT" || token.text == "JOINT") {
+    const bool root = token.text == "ROOT";
+    const Token name = tokens.next();
+    if (name.text.empty() || name.text == "{" || name.text == "}")
+      tokens.fail(name, "expected a joint name, found " + detail::BvhTokens::quoted(name.text));
+    if (!names.insert(name.text).second)
+      tokens.fail(name, "duplicate joint name " + detail::BvhTokens::quoted(name.text));
+    BvhJoint<Scalar> joint;
+    joint.name = std::string(name.text);
+    joint.parent = root ? no_parent : open.back().joint;
+    motion.joints.push_back(std::move(joint));
+    open.push_back({motion.joints.size() - 1});
+    tokens.expect("{", "after the joint name");
+    // The joint's body, and the bodies of its children, until the hierarchy ends.
+    while (!open.empty()) {
+      token = tokens.next();
+      Open& current = open.back();
+      BvhJoint<Scalar>& j = motion.joints[current.joint];
+      if (token.text == "OFFSET") {
+        if (current.has_offset) tokens.fail(token, "second OFFSET in joint " + j.name);
+        j.offset = offset();
+        current.has_offset = true;
+      } else if (token.text == "CHANNELS") {
+        if (current.has_channels) tokens.fail(token, "second CHANNELS in joint " + j.name);
+        const std::size_t n = tokens.count("number of channels", 6);
+        j.first_column = motion.channel_count;
+        for (std::size_t c = 0; c < n; ++c) {
+          const Token channel_token = tokens.next();
+          const auto channel = detail::bvh_channel(channel_token.text);
+          if (!channel)
+            tokens.fail(channel_token, "expected a channel name (Xposition ... Zrotation), found " +
+                                           detail::BvhTokens::quoted(channel_token.text));
+          for (const BvhChannel seen : j.channels)
+            if (seen == *channel) tokens.fail(channel_token, "channel listed twice in joint " + j.name);
+          j.channels.push_back(*channel);
+        }
+        motion.channel_count += n;
+        current.has_channels = true;
+      } else if (token.text == "JOINT") {
+        if (!current.has_offset || !current.has_channels)
+          tokens.fail(token, "joint " + j.name + " needs OFFSET and CHANNELS before its children");
+        break;  // the outer loop opens it
+      } else if (token.text == "End") {
+        tokens.expect("Site", "after 'End'");
+        if (j.end_site) tokens.fail(token, "second End Site in joint " + j.name);
+        tokens.expect("{", "after 'End Site'");
+        tokens.expect("OFFSET", "in an End Site");
+        j.end_site = offset();
+        tokens.expect("}", "closing the End Site");
+      } else if (token.text == "}") {
+        if (!current.has_offset || !current.has_channels)
+          tokens.fail(token,
+                      "joint " + j.name + " closed without " + (current.has_offset ? "CHANNELS" : "OFFSET"));
+        open.pop_back();
+      } else {
+        tokens.fail(token, "expected OFFSET, CHANNELS, JOINT, End Site or '}' in joint " + j.name +
+                               ", found " + detail::BvhTokens::quoted(token.text));
+      }
+    }
+    if (open.empty()) token = tokens.next();  // another ROOT, or MOTION
+  }
+  if (token.text != "MOTION")
+    tokens.fail(token,
+                "expected 'MOTION' after the hierarchy, found " + detail::BvhTokens::quoted(token.text));
+  tokens.expect("Frames:", "after MOTION");
+  const Token frames_token = tokens.next();
+  std::size_t frames = 0;
+  {
+    const auto [end, error] = std::from_chars(frames_token.text.data(),
+                                              frames_token.text.data() + frames_token.text.size(), frames);
+    if (frames_token.text.empty() || error != std::errc() ||
+        end != frames_token.text.data() + frames_token.text.size())
+      tokens.fail(frames_token,
+                  "expected a frame count, found " + detail::BvhTokens::quoted(frames_token.text));
+  }
+  tokens.expect("Frame", "after the frame count");
+  tokens.expect("Time:", "after 'Frame'");
+  const Token time_token = tokens.next();
+  {
+    const auto [end, error] = std::from_chars(
+        time_token.text.data(), time_token.text.data() + time_token.text.size(), motion.frame_time_s);
+    if (time_token.text.empty() || error != std::errc() ||
+        end != time_token.text.data() + time_token.text.size() || !(motion.frame_time_s > 0) ||
+        !std::isfinite(motion.frame_time_s))
+      tokens.fail(time_token, "expected a positive frame time (seconds), found " +
+                                  detail::BvhTokens::quoted(time_token.text));
+  }
+  // Each value needs at least one character and one separator.
+  const std::size_t n = motion.channel_count;
+  if (n > 0 && frames > (tokens.remaining() + 1) / (2 * n))
+    tokens.fail(frames_token, "Frames: " + std::to_string(frames) + " rows of " + std::to_string(n) +
+                                  " values cannot fit in the " + std::to_string(tokens.remaining()) +
+                                  " bytes left");
+  motion.frame_count = frames;
+  motion.values.reserve(frames * n);
+  std::uint64_t previous_line = time_token.line;
+  for (std::size_t f = 0; f < frames; ++f) {
+    for (std::size_t c = 0; c < n; ++c) {
+      const detail::BvhTokens::Token peek = tokens.next();
+      const std::string where = "frame " + std::to_string(f + 1) + " of " + std::to_string(frames);
+      if (peek.text.empty())
+        tokens.fail(peek, "file ends in " + where + " after " + std::to_string(c) + " of " +
+                              std::to_string(n) + " values");
+      if (c == 0 && peek.line == previous_line)
+        tokens.fail(peek, "more values on a line than the hierarchy's " + std::to_string(n) + " channels");
+      if (c > 0 && peek.line != previous_line)
+        tokens.fail(peek, where + " has " + std::to_string(c) + " values, the hierarchy has " +
+                              std::to_string(n) + " channels");
+      previous_line = peek.line;
+      double value = 0;
+      const char* first = peek.text.data();
+      const char* last = first + peek.text.size();
+      if (*first == '+') ++first;
+      const auto [end, error] = std::from_chars(first, last, value);
+      if (error != std::errc() || end != last || !std::isfinite(value) ||
+          std::abs(value) > static_cast<double>(std::numeric_limits<Scalar>::max()))
+        tokens.fail(
+            peek, "expected a finite number in " + where + ", found " + detail::BvhTokens::quoted(peek.text));
+      motion.values.push_back(static_cast<Scalar>(value));
+    }
+  }
+  const Token rest = tokens.next();
+  if (!rest.text.empty())
+    tokens.fail(rest, rest.line == previous_line && n > 0
+                          ? "more values on a line than the hierarchy's " + std::to_string(n) + " channels"
+                          : "more motion data than Frames: " + std::to_string(frames) + " declares");
+  return motion;
+}
+
+/// Reads a BVH stream whole (see parse_bvh).
+template <class Scalar>
+BvhMotion<Scalar> read_bvh(std::istream& in, const std::string& source) {
+  const std::string text{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+  if (in.bad()) throw InputError({source, std::nullopt, std::nullopt, std::nullopt}, "read error");
+  return parse_bvh<Scalar>(text, source);
+}
+
+/// Reads a BVH file (see parse_bvh).
+template <class Scalar>
+BvhMotion<Scalar> read_bvh_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError({path, std::nullopt, std::nullopt, std::nullopt}, "cannot open file");
+  return read_bvh<Scalar>(in, path);
 }
 
 }  // namespace presentpostures::io
