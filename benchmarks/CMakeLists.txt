@@ -9,6 +9,7 @@ function(presentpostures_add_benchmark name)
 endfunction()
 
 presentpostures_add_benchmark(bench_calibration bench_calibration.cpp)
+presentpostures_add_benchmark(bench_xdf bench_xdf.cpp)
 presentpostures_add_benchmark(bench_resample bench_resample.cpp)
 if(TARGET presentpostures::metrics)
   presentpostures_add_benchmark(bench_metrics bench_metrics.cpp LIBS presentpostures::metrics)
