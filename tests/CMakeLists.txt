@@ -26,6 +26,7 @@ presentpostures_add_test(test_skeleton test_skeleton.cpp)
 presentpostures_add_test(test_kinect_v2 test_kinect_v2.cpp)
 presentpostures_add_test(test_setups test_setups.cpp)
 presentpostures_add_test(test_bvh test_bvh.cpp)
+presentpostures_add_test(test_bvh_reader test_bvh_reader.cpp)
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   # Runs the presentpostures program (kinect command) on real and broken files.
   presentpostures_add_test(test_cmd_kinect test_cmd_kinect.cpp)
