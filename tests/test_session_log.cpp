@@ -12,6 +12,7 @@
 #include <xdf.h>
 
 #include <catch2/catch.hpp>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -20,7 +21,9 @@
 #include <random>
 #include <set>
 #include <sstream>
+#include <string>
 #include <thread>
+#include <vector>
 
 using namespace presentpostures;
 using namespace presentpostures::io;
@@ -253,88 +256,127 @@ TEST_CASE("libxdf reads the session: every watch, body and event sample", "[sess
   std::filesystem::remove(path);
 }
 
-TEST_CASE("kill test: SIGKILL of the recorder loses nothing sent more than 100 ms before",
+namespace {
+
+/// Starts `argv` (a recorder writing `path`) with stdout and stderr on a
+/// pipe, finds the UDP port it bound in its output (a line that is just the
+/// port, or "127.0.0.1:PORT"), sends watch packets at 1 kHz for
+/// `kill_after_ms`, SIGKILLs it, and checks that every packet sent more than
+/// 100 ms before the kill is in the file.
+void kill_test(const std::vector<std::string>& argv, const std::string& path, int kill_after_ms) {
+  int out[2];
+  REQUIRE(::pipe(out) == 0);
+  const pid_t pid = ::fork();
+  REQUIRE(pid >= 0);
+  if (pid == 0) {
+    ::dup2(out[1], STDOUT_FILENO);
+    ::dup2(out[1], STDERR_FILENO);
+    ::close(out[0]);
+    std::vector<char*> args;
+    for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+    args.push_back(nullptr);
+    ::execv(args[0], args.data());
+    ::_exit(127);
+  }
+  ::close(out[1]);
+  // The pipe stays open until the recorder is dead: it keeps writing reports.
+  std::string line;
+  int port = 0;
+  char c = 0;
+  while (port == 0 && ::read(out[0], &c, 1) == 1) {
+    if (c != '\n') {
+      line += c;
+      continue;
+    }
+    const auto at = line.find("127.0.0.1:");
+    if (at != std::string::npos)
+      port = std::atoi(line.c_str() + at + 10);
+    else if (!line.empty() && line.find_first_not_of("0123456789") == std::string::npos)
+      port = std::stoi(line);
+    line.clear();
+  }
+  REQUIRE(port > 0);
+
+  const int fd = ::socket(AF_INET, SOCK_DGRAM, 0);
+  sockaddr_in to{};
+  to.sin_family = AF_INET;
+  to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  to.sin_port = htons(static_cast<std::uint16_t>(port));
+  using Clock = std::chrono::steady_clock;
+  const auto start = Clock::now();
+  std::vector<Clock::time_point> sent;
+  Clock::time_point killed;
+  for (std::uint32_t i = 0;; ++i) {
+    if (Clock::now() - start >= std::chrono::milliseconds(kill_after_ms)) {
+      killed = Clock::now();
+      ::kill(pid, SIGKILL);
+      break;
+    }
+    unsigned char packet[24] = {};
+    const std::uint32_t sensor = i % 3;
+    const float w = 1.0f;
+    std::uint32_t w_bits = 0;
+    std::memcpy(&w_bits, &w, 4);
+    for (int k = 0; k < 4; ++k) {
+      packet[k] = static_cast<unsigned char>(sensor >> (8 * k));
+      packet[4 + k] = static_cast<unsigned char>(i >> (8 * k));
+      packet[8 + k] = static_cast<unsigned char>(w_bits >> (8 * k));
+    }
+    REQUIRE(::sendto(fd, packet, sizeof packet, 0, reinterpret_cast<const sockaddr*>(&to), sizeof to) == 24);
+    sent.push_back(Clock::now());
+    std::this_thread::sleep_until(start + std::chrono::microseconds(1000) * (i + 1));
+  }
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  ::close(out[0]);
+  ::close(fd);
+  REQUIRE(WIFSIGNALED(status));
+  CHECK(WTERMSIG(status) == SIGKILL);
+
+  std::ifstream in(path, std::ios::binary);
+  SessionLogReader reader(in, path);
+  std::set<std::uint32_t> present;
+  while (auto record = reader.next())
+    if (const auto* w = std::get_if<WatchSample>(&record->data)) present.insert(w->timestamp_ms);
+  CHECK(reader.xdf().end() != XdfEnd::not_yet);
+  std::size_t old_packets = 0, recent_present = 0, recent = 0;
+  for (std::uint32_t i = 0; i < sent.size(); ++i) {
+    if (killed - sent[i] > std::chrono::milliseconds(100)) {
+      ++old_packets;
+      const double age_ms = std::chrono::duration<double, std::milli>(killed - sent[i]).count();
+      INFO("packet " << i << " sent " << age_ms << " ms before the kill");
+      CHECK(present.count(i) == 1);
+    } else {
+      ++recent;
+      recent_present += present.count(i);
+    }
+  }
+  CHECK(old_packets > 200);
+  WARN(argv[0] << ": kill after " << kill_after_ms << " ms: " << sent.size() << " packets sent, "
+               << present.size() << " in the log; of the " << recent << " sent in the last 100 ms, "
+               << recent_present << " were saved; file ends "
+               << (reader.xdf().end() == XdfEnd::clean ? "clean" : "truncated") << " at byte "
+               << reader.xdf().stopped_at());
+  std::filesystem::remove(path);
+}
+
+}  // namespace
+
+TEST_CASE("kill test: SIGKILL of a recorder loses nothing sent more than 100 ms before",
           "[session_log][kill]") {
   for (const int kill_after_ms : {350, 800}) {
     const std::string path = temp_path("kill_" + std::to_string(kill_after_ms) + ".xdf");
-    int out[2];
-    REQUIRE(::pipe(out) == 0);
-    const pid_t pid = ::fork();
-    REQUIRE(pid >= 0);
-    if (pid == 0) {
-      ::dup2(out[1], STDOUT_FILENO);
-      ::close(out[0]);
-      ::execl(PRESENTPOSTURES_XDF_RECORD_HELPER, PRESENTPOSTURES_XDF_RECORD_HELPER, path.c_str(), nullptr);
-      ::_exit(127);
-    }
-    ::close(out[1]);
-    std::string port_text;
-    char c = 0;
-    while (::read(out[0], &c, 1) == 1 && c != '\n') port_text += c;
-    ::close(out[0]);
-    REQUIRE(!port_text.empty());
-
-    const int fd = ::socket(AF_INET, SOCK_DGRAM, 0);
-    sockaddr_in to{};
-    to.sin_family = AF_INET;
-    to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    to.sin_port = htons(static_cast<std::uint16_t>(std::stoi(port_text)));
-    using Clock = std::chrono::steady_clock;
-    const auto start = Clock::now();
-    std::vector<Clock::time_point> sent;
-    Clock::time_point killed;
-    for (std::uint32_t i = 0;; ++i) {
-      const auto now = Clock::now();
-      if (now - start >= std::chrono::milliseconds(kill_after_ms)) {
-        killed = Clock::now();
-        ::kill(pid, SIGKILL);
-        break;
-      }
-      unsigned char packet[24] = {};
-      const std::uint32_t sensor = i % 3;
-      const float w = 1.0f;
-      std::uint32_t w_bits = 0;
-      std::memcpy(&w_bits, &w, 4);
-      for (int k = 0; k < 4; ++k) {
-        packet[k] = static_cast<unsigned char>(sensor >> (8 * k));
-        packet[4 + k] = static_cast<unsigned char>(i >> (8 * k));
-        packet[8 + k] = static_cast<unsigned char>(w_bits >> (8 * k));
-      }
-      REQUIRE(::sendto(fd, packet, sizeof packet, 0, reinterpret_cast<const sockaddr*>(&to), sizeof to) ==
-              24);
-      sent.push_back(Clock::now());
-      std::this_thread::sleep_until(start + std::chrono::microseconds(1000) * (i + 1));
-    }
-    int status = 0;
-    ::waitpid(pid, &status, 0);
-    ::close(fd);
-    REQUIRE(WIFSIGNALED(status));
-    CHECK(WTERMSIG(status) == SIGKILL);
-
-    std::ifstream in(path, std::ios::binary);
-    SessionLogReader reader(in, path);
-    std::set<std::uint32_t> present;
-    while (auto record = reader.next())
-      if (const auto* w = std::get_if<WatchSample>(&record->data)) present.insert(w->timestamp_ms);
-    CHECK(reader.xdf().end() != XdfEnd::not_yet);
-    std::size_t old_packets = 0, recent_present = 0, recent = 0;
-    for (std::uint32_t i = 0; i < sent.size(); ++i) {
-      if (killed - sent[i] > std::chrono::milliseconds(100)) {
-        ++old_packets;
-        const double age_ms = std::chrono::duration<double, std::milli>(killed - sent[i]).count();
-        INFO("packet " << i << " sent " << age_ms << " ms before the kill");
-        CHECK(present.count(i) == 1);
-      } else {
-        ++recent;
-        recent_present += present.count(i);
-      }
-    }
-    CHECK(old_packets > 200);
-    WARN("kill after " << kill_after_ms << " ms: " << sent.size() << " packets sent, " << present.size()
-                       << " in the log; of the " << recent << " sent in the last 100 ms, " << recent_present
-                       << " were saved; file ends "
-                       << (reader.xdf().end() == XdfEnd::clean ? "clean" : "truncated") << " at byte "
-                       << reader.xdf().stopped_at());
-    std::filesystem::remove(path);
+    kill_test({PRESENTPOSTURES_XDF_RECORD_HELPER, path}, path, kill_after_ms);
   }
 }
+
+#ifdef PRESENTPOSTURES_CLI_PROGRAM
+TEST_CASE("kill test: SIGKILL of `presentpostures receive` loses nothing sent more than 100 ms before",
+          "[session_log][kill][cli]") {
+  for (const int kill_after_ms : {400, 900}) {
+    const std::string path = temp_path("kill_cli_" + std::to_string(kill_after_ms) + ".xdf");
+    kill_test({PRESENTPOSTURES_CLI_PROGRAM, "receive", "--bind", "127.0.0.1", "--port", "0", "-o", path},
+              path, kill_after_ms);
+  }
+}
+#endif
