@@ -12,7 +12,9 @@ add_executable(presentpostures_cli
   presentpostures/cmd_kinect.cpp
   presentpostures/cmd_calibrate.cpp
   presentpostures/cmd_metrics.cpp
-  presentpostures/cmd_pattern.cpp)
+  presentpostures/cmd_resample.cpp
+  presentpostures/cmd_pattern.cpp
+  presentpostures/cmd_sync.cpp)
 set_target_properties(presentpostures_cli PROPERTIES OUTPUT_NAME presentpostures)
 target_include_directories(presentpostures_cli PRIVATE presentpostures)
 target_link_libraries(presentpostures_cli PRIVATE presentpostures::presentpostures presentpostures_strict_warnings

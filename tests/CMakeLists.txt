@@ -35,6 +35,13 @@ if(PRESENTPOSTURES_BUILD_EXAMPLES)
 endif()
 presentpostures_add_test(test_resample test_resample.cpp)
 presentpostures_add_test(test_clock test_clock.cpp)
+if(PRESENTPOSTURES_BUILD_EXAMPLES)
+  # `presentpostures resample` and `sync` on good and malformed inputs (exit codes, formats).
+  add_test(NAME cli_resample_sync
+           COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:presentpostures_cli>
+                   -DWORK=${CMAKE_CURRENT_BINARY_DIR}/cli_resample_sync
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_clock/check_resample_sync.cmake)
+endif()
 presentpostures_add_test(test_pattern test_pattern.cpp)
 if(TARGET presentpostures::metrics)
   presentpostures_add_test(test_metrics test_metrics.cpp LIBS presentpostures::metrics)

@@ -13,5 +13,7 @@ void register_info(CLI::App& app);
 void register_kinect(CLI::App& app);
 void register_metrics(CLI::App& app);
 void register_pattern(CLI::App& app);
+void register_resample(CLI::App& app);
+void register_sync(CLI::App& app);
 
 }  // namespace presentpostures::cli

@@ -15,6 +15,8 @@ int main(int argc, char** argv) {
   presentpostures::cli::register_kinect(app);
   presentpostures::cli::register_metrics(app);
   presentpostures::cli::register_pattern(app);
+  presentpostures::cli::register_resample(app);
+  presentpostures::cli::register_sync(app);
 
   try {
     app.parse(argc, argv);

@@ -15,10 +15,9 @@
 ///   exact slerp for double, 2e-6 rad for float; tests/test_resample.cpp).
 ///
 /// Edges, stated once for every entry point:
-/// - A frame at or after a channel's last sample time is only produced when
-///   it is exactly at that time (then it is the last sample, t = 1 of the
-///   last interval); later frames are FrameStatus::after_last. Frames before
-///   the first sample are before_first. Nothing is ever extrapolated.
+/// - A frame exactly at a sample time is that sample (bit for bit). Frames
+///   after a channel's last sample are FrameStatus::after_last, frames
+///   before its first sample before_first: nothing is ever extrapolated.
 /// - Gap policy: by default every interval is interpolated, however long (the
 ///   paper's behaviour). With GapPolicy::max_gap set, a frame whose bracketing
 ///   samples are more than max_gap apart is FrameStatus::gap, unless it falls
@@ -423,7 +422,10 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
         const std::int64_t t0 = times[n - 1].count();
         const std::int64_t span = times[n].count() - t0;
         PRESENTPOSTURES_ASSERT(span > 0, "resample_channel: sample times must increase");
-        if (span <= max_gap || t == t0) {
+        if (t == t0) {  // exactly a sample
+          status[frame] = FrameStatus::valid;
+          out[frame] = samples[n - 1];
+        } else if (span <= max_gap) {
           status[frame] = FrameStatus::valid;
           add_job(i, samples[n - 1], samples[n], t - t0, span);
         } else {
@@ -436,14 +438,9 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
       } else if (n == 0 || t != times[n - 1].count()) {
         status[frame] = n == 0 ? FrameStatus::before_first : FrameStatus::after_last;
         out[frame] = nan;
-      } else if (n == 1) {  // exactly the only sample
+      } else {  // exactly the last sample
         status[frame] = FrameStatus::valid;
-        out[frame] = samples[0];
-      } else {  // exactly the last sample: t = 1 of the last interval
-        status[frame] = FrameStatus::valid;
-        const std::int64_t span = times[n - 1].count() - times[n - 2].count();
-        PRESENTPOSTURES_ASSERT(span > 0, "resample_channel: sample times must increase");
-        add_job(i, samples[n - 2], samples[n - 1], span, span);
+        out[frame] = samples[n - 1];
       }
     }
     for (int block = 0; block * lanes < jobs; ++block)
@@ -539,7 +536,7 @@ struct Frame {
 
 /// Push samples as they arrive (per channel, in time order), pull frames as
 /// soon as every channel has determined them. State per channel is O(1) (its
-/// last two samples); frames wait in a queue only while a slower channel has
+/// last sample); frames wait in a queue only while a slower channel has
 /// not reached them, at most max_pending_frames of them (then the laggard is
 /// marked FrameStatus::missing for the oldest frame), plus frames ready but
 /// not yet pulled. Interpolation work is batched through the SIMD kernel and
@@ -592,7 +589,10 @@ class StreamingResampler {
       } else {
         const std::int64_t t0 = channel.last_t.count();
         const std::int64_t span = t.count() - t0;
-        if (span > max_gap && cursor.time().count() != t0) {
+        if (cursor.time().count() == t0) {  // exactly a sample
+          slot_status = FrameStatus::valid;
+          slot = channel.last_q;
+        } else if (span > max_gap) {
           slot_status = FrameStatus::gap;
         } else {
           slot_status = FrameStatus::valid;
@@ -601,8 +601,6 @@ class StreamingResampler {
       }
     }
     channel.next_frame = std::max(channel.next_frame, end);
-    channel.previous_t = channel.last_t;
-    channel.previous_q = channel.last_q;
     channel.last_t = t;
     channel.last_q = admitted;
     ++channel.count;
@@ -623,13 +621,7 @@ class StreamingResampler {
           grid_.time(k) == channel.last_t) {
         ensure_pending(k);
         pending_status(k, channel_index) = FrameStatus::valid;
-        Quaternion<Scalar>& slot = pending_q(k, channel_index);
-        if (channel.count == 1) {
-          slot = channel.last_q;
-        } else {
-          const std::int64_t span = (channel.last_t - channel.previous_t).count();
-          batcher_.add(channel.previous_q, channel.last_q, span, span, &slot);
-        }
+        pending_q(k, channel_index) = channel.last_q;
         channel.next_frame = k + 1;
       }
     }
@@ -679,8 +671,7 @@ class StreamingResampler {
   struct Channel {
     std::int64_t next_frame = 0;  // first frame this channel has not determined
     std::size_t count = 0;
-    Nanoseconds previous_t{}, last_t{};
-    Quaternion<Scalar> previous_q = Quaternion<Scalar>::Identity();
+    Nanoseconds last_t{};
     Quaternion<Scalar> last_q = Quaternion<Scalar>::Identity();
     std::optional<Quaternion<Scalar>> last_output;
     SampleCounts counts;
