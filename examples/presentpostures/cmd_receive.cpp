@@ -11,7 +11,7 @@
 // Crash safety: the receiver polls at most every 10 ms, and every poll calls
 // flush_if_due(), which writes and fflushes samples older than 50 ms. A
 // SIGKILL therefore loses at most the packets of the last ~60 ms (the kill
-// test in tests/cli checks "nothing older than 100 ms").
+// test in tests/test_session_log.cpp checks "nothing older than 100 ms").
 
 #include <algorithm>
 #include <memory>
