@@ -5,9 +5,11 @@
 /// included explicitly by the code that wants them.
 
 #include <presentpostures/calibration.hpp>
+#include <presentpostures/clock.hpp>
 #include <presentpostures/error.hpp>
 #include <presentpostures/pattern.hpp>
 #include <presentpostures/quaternion.hpp>
+#include <presentpostures/resample.hpp>
 #include <presentpostures/setups.hpp>
 #include <presentpostures/skeleton.hpp>
 #include <presentpostures/time.hpp>
