@@ -9,6 +9,8 @@ function(presentpostures_add_benchmark name)
 endfunction()
 
 presentpostures_add_benchmark(bench_calibration bench_calibration.cpp)
+find_package(Threads REQUIRED)
+presentpostures_add_benchmark(bench_smartwatch_udp bench_smartwatch_udp.cpp LIBS Threads::Threads)
 presentpostures_add_benchmark(bench_xdf bench_xdf.cpp)
 presentpostures_add_benchmark(bench_resample bench_resample.cpp)
 if(TARGET presentpostures::metrics)

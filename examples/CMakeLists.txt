@@ -10,10 +10,12 @@ add_executable(presentpostures_cli
   presentpostures/main.cpp
   presentpostures/cmd_info.cpp
   presentpostures/cmd_kinect.cpp
+  presentpostures/cmd_listen.cpp
   presentpostures/cmd_calibrate.cpp
   presentpostures/cmd_metrics.cpp
   presentpostures/cmd_resample.cpp
   presentpostures/cmd_pattern.cpp
+  presentpostures/cmd_send.cpp
   presentpostures/cmd_sync.cpp)
 set_target_properties(presentpostures_cli PROPERTIES OUTPUT_NAME presentpostures)
 target_include_directories(presentpostures_cli PRIVATE presentpostures)

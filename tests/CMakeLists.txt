@@ -35,6 +35,17 @@ if(PRESENTPOSTURES_BUILD_EXAMPLES)
 endif()
 presentpostures_add_test(test_resample test_resample.cpp)
 presentpostures_add_test(test_clock test_clock.cpp)
+presentpostures_add_test(test_smartwatch_udp test_smartwatch_udp.cpp)
+find_package(Threads REQUIRED)
+presentpostures_add_test(test_udp_receiver test_udp_receiver.cpp LIBS Threads::Threads)
+if(PRESENTPOSTURES_BUILD_EXAMPLES)
+  # send -> listen over loopback, clean stops, malformed input exits 2 (cli/send_listen.sh).
+  foreach(mode roundtrip signals malformed)
+    add_test(NAME cli_send_listen_${mode}
+             COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/send_listen.sh $<TARGET_FILE:presentpostures_cli>
+                     ${PRESENTPOSTURES_TEST_DATA_DIR}/android_rotvec_digit0.csv ${mode})
+  endforeach()
+endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   # `presentpostures resample` and `sync` on good and malformed inputs (exit codes, formats).
   add_test(NAME cli_resample_sync

@@ -11,8 +11,10 @@ namespace presentpostures::cli {
 void register_calibrate(CLI::App& app);
 void register_info(CLI::App& app);
 void register_kinect(CLI::App& app);
+void register_listen(CLI::App& app);
 void register_metrics(CLI::App& app);
 void register_pattern(CLI::App& app);
+void register_send(CLI::App& app);
 void register_resample(CLI::App& app);
 void register_sync(CLI::App& app);
 

@@ -1,0 +1,119 @@
+#!/usr/bin/env bash
+# presentpostures send -> listen over loopback (127.0.0.1 only).
+#   send_listen.sh CLI ANDROID_CSV roundtrip   send a real Android stream as two sensors, listen, compare
+#   send_listen.sh CLI ANDROID_CSV signals     listen stops cleanly on SIGTERM, SIGINT and --duration-s
+#   send_listen.sh CLI ANDROID_CSV malformed   malformed PACKETS.csv and options exit 2 naming the position
+set -euo pipefail
+cli=$1
+android=$2
+mode=$3
+work=$(mktemp -d)
+listen_pid=
+cleanup() {
+  if [ -n "$listen_pid" ]; then kill -KILL "$listen_pid" 2>/dev/null || true; fi
+  rm -rf "$work"
+}
+trap cleanup EXIT
+fail() {
+  echo "FAIL: $*" >&2
+  for f in "$work"/*.err; do [ -f "$f" ] && { echo "--- $f" >&2; tail -20 "$f" >&2; }; done
+  exit 1
+}
+
+# Starts listen on a free loopback port; sets listen_pid and port.
+start_listen() {
+  local name=$1
+  shift
+  "$cli" listen --bind 127.0.0.1 --port 0 "$@" >"$work/$name.out" 2>"$work/$name.err" &
+  listen_pid=$!
+  port=
+  for _ in $(seq 100); do
+    port=$(sed -n 's/.*udp receiver on 127\.0\.0\.1:\([0-9][0-9]*\).*/\1/p' "$work/$name.err")
+    [ -n "$port" ] && return 0
+    sleep 0.1
+  done
+  fail "listen did not report its port"
+}
+
+# Waits for listen to exit; checks status 0 and the final summary line.
+finish_listen() {
+  local name=$1 rc=0
+  wait "$listen_pid" || rc=$?
+  listen_pid=
+  [ "$rc" -eq 0 ] || fail "listen ($name) exited with $rc"
+  grep -q '^presentpostures: stopped after' "$work/$name.err" || fail "listen ($name) printed no summary"
+}
+
+case "$mode" in
+roundtrip)
+  # Sensor 0 and 1 both carry the recording; timestamps relative to its first row.
+  awk -F, 'NR == 1 { print "sensor_id,timestamp_ms,w,x,y,z"; next }
+           { if (t0 == "") t0 = $2; for (s = 0; s < 2; ++s) print s "," ($2 - t0) "," $4 "," $5 "," $6 "," $7 }' \
+    "$android" >"$work/packets.csv"
+  rows=$(($(wc -l <"$work/packets.csv") - 1))
+  start_listen roundtrip
+  "$cli" send "$work/packets.csv" --to "127.0.0.1:$port" --speed 10 2>"$work/send.err" || fail "send failed"
+  grep -q "sent $rows of $rows packets" "$work/send.err" || fail "send did not send $rows packets"
+  sleep 0.5
+  kill -INT "$listen_pid"
+  finish_listen roundtrip
+  head -1 "$work/roundtrip.out" | grep -qx 'receive_ns,source,sensor_id,timestamp_ms,w,x,y,z' || fail "bad CSV header"
+  got=$(($(wc -l <"$work/roundtrip.out") - 1))
+  [ "$got" -eq "$rows" ] || fail "received $got of $rows packets"
+  grep -q "accepted $rows\|$rows accepted" "$work/roundtrip.err" || fail "summary does not count $rows accepted"
+  # Per sensor, the received rows are the sent rows in the same order; floats within float rounding.
+  awk -F, 'NR == FNR { if (FNR > 1) { want[$1, n[$1]++] = $0 }; next }
+           FNR == 1 { next }
+           { s = $3; k = m[s]++; split(want[s, k], w, ",")
+             if ($2 != "127.0.0.1" || w[2] != $4) { print "row " FNR ": " $0 " vs " want[s, k]; bad = 1; exit }
+             for (i = 3; i <= 6; ++i) { d = w[i] - $(i + 2); if (d < 0) d = -d
+               if (d > 1e-7) { print "row " FNR ": component " i " " $(i + 2) " vs " w[i]; bad = 1; exit } }
+             if ($1 < last[s]) { print "row " FNR ": receive time went back"; bad = 1; exit }
+             last[s] = $1 }
+           END { exit bad }' "$work/packets.csv" "$work/roundtrip.out" || fail "received rows differ from sent rows"
+  grep -q "127.0.0.1-0: .*lost 0 " "$work/roundtrip.err" || fail "no per-sensor report with zero loss"
+  grep -q "receive time: " "$work/roundtrip.err" || fail "log does not name the receive clock"
+  ;;
+signals)
+  for signal in TERM INT; do
+    start_listen "sig$signal"
+    kill -"$signal" "$listen_pid"
+    finish_listen "sig$signal"
+  done
+  start_listen duration --duration-s 0.3
+  finish_listen duration
+  [ "$(cat "$work/duration.out")" = "receive_ns,source,sensor_id,timestamp_ms,w,x,y,z" ] || fail "idle listen printed rows"
+  ;;
+malformed)
+  expect_rc2() {
+    local pattern=$1 rc=0
+    shift
+    "$cli" "$@" >"$work/bad.out" 2>"$work/bad.err" || rc=$?
+    [ "$rc" -eq 2 ] || fail "expected exit 2 from '$*', got $rc"
+    grep -q -- "$pattern" "$work/bad.err" || fail "stderr of '$*' lacks '$pattern': $(cat "$work/bad.err")"
+    [ "$(wc -l <"$work/bad.err")" -eq 1 ] || fail "expected one line on stderr"
+  }
+  printf 'sensor_id,timestamp_ms,w,x,y\n0,0,1,0,0\n' >"$work/header.csv"
+  printf 'sensor_id,timestamp_ms,w,x,y,z\n0,0,1,0,0,0\n0,20,1,abc,0,0\n' >"$work/number.csv"
+  printf 'sensor_id,timestamp_ms,w,x,y,z\n4294967296,0,1,0,0,0\n' >"$work/range.csv"
+  printf 'sensor_id,timestamp_ms,w,x,y,z\n0,1.5,1,0,0,0\n' >"$work/decimal.csv"
+  printf 'sensor_id,timestamp_ms,w,x,y,z\n0,0,1,0,0\n' >"$work/columns.csv"
+  printf 'sensor_id,timestamp_ms,w,x,y,z\n0,0,1e39,0,0,0\n' >"$work/float.csv"
+  printf 'sensor_id,timestamp_ms,w,x,y,z\n0,0,1,0,0,0\n' >"$work/good.csv"
+  expect_rc2 "header.csv:1: expected header 'sensor_id,timestamp_ms,w,x,y,z'" send "$work/header.csv" --to 127.0.0.1:9
+  expect_rc2 "number.csv:3:4: not a number: 'abc'" send "$work/number.csv" --to 127.0.0.1:9
+  expect_rc2 "range.csv:2:1: integer out of range" send "$work/range.csv" --to 127.0.0.1:9
+  expect_rc2 "decimal.csv:2:2: not an integer" send "$work/decimal.csv" --to 127.0.0.1:9
+  expect_rc2 "columns.csv:2: expected 6 columns, got 5" send "$work/columns.csv" --to 127.0.0.1:9
+  expect_rc2 "float.csv:2:3: outside the float range" send "$work/float.csv" --to 127.0.0.1:9
+  expect_rc2 "missing.csv: cannot open file" send "$work/missing.csv" --to 127.0.0.1:9
+  expect_rc2 "--to: expected IPv4ADDR:PORT" send "$work/good.csv" --to localhost:5040
+  expect_rc2 "--speed: must be a positive number" send "$work/good.csv" --to 127.0.0.1:9 --speed 0
+  expect_rc2 "not an IPv4 address: '127.0.0'" listen --bind 127.0.0 --port 0 --duration-s 0.1
+  ;;
+*)
+  echo "usage: send_listen.sh CLI ANDROID_CSV roundtrip|signals|malformed" >&2
+  exit 2
+  ;;
+esac
+echo "ok: $mode"
