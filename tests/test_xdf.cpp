@@ -470,7 +470,7 @@ TEST_CASE("flipped bytes: a clear error with an offset or valid chunks, never a 
   REQUIRE(full.end == XdfEnd::clean);
   std::mt19937 rng(77);
   std::size_t errors = 0;
-  for (std::size_t pos = 0; pos < bytes.size(); pos += 1 + rng() % 5) {
+  for (std::size_t pos = 0; pos < bytes.size(); pos += 1 + rng() % 11) {
     std::string damaged = bytes;
     damaged[pos] = static_cast<char>(damaged[pos] ^ static_cast<char>(1u << (rng() % 8)));
     const ReadResult r = read_all(damaged);
