@@ -15,6 +15,7 @@ add_executable(presentpostures_cli
   presentpostures/cmd_metrics.cpp
   presentpostures/cmd_resample.cpp
   presentpostures/cmd_pattern.cpp
+  presentpostures/cmd_receive.cpp
   presentpostures/cmd_send.cpp
   presentpostures/cmd_sync.cpp)
 set_target_properties(presentpostures_cli PROPERTIES OUTPUT_NAME presentpostures)

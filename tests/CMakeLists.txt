@@ -73,6 +73,11 @@ presentpostures_add_test(test_session_log test_session_log.cpp LIBS XDF::xdf_sha
 add_dependencies(test_session_log xdf_record_helper)
 target_compile_definitions(test_session_log PRIVATE
   PRESENTPOSTURES_XDF_RECORD_HELPER="$<TARGET_FILE:xdf_record_helper>")
+if(PRESENTPOSTURES_BUILD_EXAMPLES)
+  # The kill test also runs the real recorder, `presentpostures receive`.
+  target_compile_definitions(test_session_log PRIVATE PRESENTPOSTURES_CLI_PROGRAM="$<TARGET_FILE:presentpostures_cli>")
+  add_dependencies(test_session_log presentpostures_cli)
+endif()
 set_tests_properties(test_xdf test_session_log PROPERTIES ENVIRONMENT
   "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:suppressions=${CMAKE_CURRENT_SOURCE_DIR}/libxdf.asan-suppressions")
 

@@ -14,6 +14,7 @@ void register_kinect(CLI::App& app);
 void register_listen(CLI::App& app);
 void register_metrics(CLI::App& app);
 void register_pattern(CLI::App& app);
+void register_receive(CLI::App& app);
 void register_send(CLI::App& app);
 void register_resample(CLI::App& app);
 void register_sync(CLI::App& app);

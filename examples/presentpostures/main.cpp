@@ -16,6 +16,7 @@ int main(int argc, char** argv) {
   presentpostures::cli::register_listen(app);
   presentpostures::cli::register_metrics(app);
   presentpostures::cli::register_pattern(app);
+  presentpostures::cli::register_receive(app);
   presentpostures::cli::register_send(app);
   presentpostures::cli::register_resample(app);
   presentpostures::cli::register_sync(app);
