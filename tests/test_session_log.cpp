@@ -146,6 +146,41 @@ TEST_CASE("inexact time stamps are counted in the stream footer, not lost silent
   std::filesystem::remove(path);
 }
 
+TEST_CASE("session streams with values our records cannot hold are refused with the chunk offset",
+          "[session_log]") {
+  const auto refused = [](double timestamp_ms, double w) {
+    const std::string path = temp_path("foreign.xdf");
+    {
+      XdfWriter writer(path);
+      XdfStreamInfo info;
+      info.name = "forged watch";
+      info.channel_count = watch_channel_count;
+      info.desc = {{"presentpostures_stream", "watch"}, {"source", "10.0.0.1"}, {"sensor_id", "3"}};
+      const auto id = writer.add_stream(info);
+      const std::vector<double> values{timestamp_ms, w, 0, 0, 0};
+      writer.push_sample(id, 1.0, values);
+      writer.close();
+    }
+    std::ifstream in(path, std::ios::binary);
+    SessionLogReader reader(in, path);
+    bool threw = false;
+    try {
+      while (reader.next()) {
+      }
+    } catch (const InputError& e) {
+      threw = e.position().byte_offset.has_value();
+    }
+    std::filesystem::remove(path);
+    return threw;
+  };
+  CHECK_FALSE(refused(12, 0.5));
+  CHECK(refused(12, 1e300));  // beyond float: not a wire value
+  CHECK(refused(12, 0.1));    // not exactly a float32
+  CHECK(refused(-1, 0.5));    // timestamp_ms not a uint32
+  CHECK(refused(4294967296.0, 0.5));
+  CHECK(refused(1.5, 0.5));
+}
+
 TEST_CASE("a synthetic session reads back identically with our reader", "[session_log]") {
   const Session s = synthetic_session(1);
   const std::string path = temp_path("session.xdf");

@@ -19,6 +19,7 @@
 #include <cmath>
 #include <cstdint>
 #include <istream>
+#include <limits>
 #include <map>
 #include <optional>
 #include <presentpostures/io/xdf.hpp>
@@ -349,8 +350,12 @@ class SessionLogReader {
       w.receive_time = t;
       w.timestamp_ms = integer<std::uint32_t>(v[0], "watch timestamp_ms");
       for (std::size_t k = 0; k < 4; ++k) {
-        const auto f = static_cast<float>(v[1 + k]);
-        if (!(static_cast<double>(f) == v[1 + k]) && !std::isnan(v[1 + k]))
+        const double value = v[1 + k];
+        // Range first: converting a finite double beyond the float range is UB.
+        if (std::isfinite(value) && std::fabs(value) > static_cast<double>(std::numeric_limits<float>::max()))
+          fail("watch quaternion value is not a float32");
+        const auto f = static_cast<float>(value);
+        if (!(static_cast<double>(f) == value) && !std::isnan(value))
           fail("watch quaternion value is not a float32");
         w.wxyz[k] = f;
       }

@@ -794,7 +794,12 @@ class XdfWriter {
       detail::append_le(out, static_cast<U>(static_cast<I>(value)));
     };
     switch (format) {
-      case XdfFormat::float32: detail::append_f32(out, static_cast<float>(value)); break;
+      case XdfFormat::float32:
+        PRESENTPOSTURES_ASSERT(!(std::fabs(static_cast<double>(value)) > std::numeric_limits<float>::max()) ||
+                                   std::isinf(static_cast<double>(value)),
+                               "value beyond the float range in a float32 stream");
+        detail::append_f32(out, static_cast<float>(value));
+        break;
       case XdfFormat::double64: detail::append_f64(out, static_cast<double>(value)); break;
       case XdfFormat::int8: integral(std::int8_t{}); break;
       case XdfFormat::int16: integral(std::int16_t{}); break;
