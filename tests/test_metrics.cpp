@@ -376,6 +376,11 @@ TEST_CASE("board metrics: a perfect trace above the board scores zero per shape"
                                          pattern.shape(BoardShapeId::small_circle).board_points.size());
   REQUIRE(partial.shape(BoardShapeId::large_circle).metrics);
   CHECK(partial.shape(BoardShapeId::large_circle).metrics->shape_coverage.max < 1e-12);
+
+  // A pattern without shapes assigns nothing.
+  const auto none = board_metrics_nearest_shape(trace, placement, BoardPattern<double>{});
+  CHECK(none.shapes.empty());
+  CHECK(none.unassigned_points == trace.size());
 }
 
 TEST_CASE("board metrics: noisy trace with moves between shapes, against a brute-force assignment",

@@ -445,7 +445,7 @@ BoardMetrics<Scalar> board_metrics_nearest_shape(const std::vector<Point3<Scalar
       owner.push_back(s);
     }
   std::vector<PointSet<Scalar, 2>> groups(pattern.shapes.size());
-  std::size_t unassigned = 0;
+  std::size_t unassigned = all_points.empty() ? world_trace.size() : 0;  // a pattern without shapes
   if (!all_points.empty()) {
     const NearestNeighbourIndex<Scalar, 2> index(std::move(all_points), options.index);
     for (const auto& world_p : world_trace) {
