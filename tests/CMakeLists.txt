@@ -56,6 +56,8 @@ endif()
 presentpostures_add_test(test_pattern test_pattern.cpp)
 if(TARGET presentpostures::metrics)
   presentpostures_add_test(test_metrics test_metrics.cpp LIBS presentpostures::metrics)
+  # A session simulated from the CMU BVH, replayed (the replay needs metrics.hpp).
+  presentpostures_add_test(test_bvh_presenter test_bvh_presenter.cpp LIBS presentpostures::metrics)
 endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   add_subdirectory(cli)
