@@ -21,6 +21,7 @@ endfunction()
 
 presentpostures_add_test(test_quaternion test_quaternion.cpp)
 presentpostures_add_test(test_calibration test_calibration.cpp)
+presentpostures_add_test(test_auto_calibration test_auto_calibration.cpp)
 presentpostures_add_test(test_csv test_csv.cpp)
 presentpostures_add_test(test_skeleton test_skeleton.cpp)
 presentpostures_add_test(test_kinect_v2 test_kinect_v2.cpp)

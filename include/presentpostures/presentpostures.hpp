@@ -4,6 +4,7 @@
 /// (presentpostures/adapters/...) and I/O (presentpostures/io/...) are
 /// included explicitly by the code that wants them.
 
+#include <presentpostures/auto_calibration.hpp>
 #include <presentpostures/calibration.hpp>
 #include <presentpostures/clock.hpp>
 #include <presentpostures/error.hpp>
