@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <fstream>
@@ -135,7 +136,11 @@ std::pair<long double, long double> kernel_deviation(std::size_t pairs) {
 }  // namespace
 
 TEST_CASE("fast slerp kernel matches long double slerp on 1e6 pairs incl. edge cases", "[resample][kernel]") {
+#ifdef NDEBUG
   constexpr std::size_t pairs = 1'000'000;
+#else
+  constexpr std::size_t pairs = 50'000;  // unoptimised sanitizer builds: keep CI fast; Release runs 1e6
+#endif
   const auto [double_angle, double_norm] = kernel_deviation<double>(pairs);
   const auto [float_angle, float_norm] = kernel_deviation<float>(pairs);
   WARN("max deviation from long double slerp: double "
@@ -171,8 +176,7 @@ OracleFrame oracle_frame(const std::vector<Nanoseconds>& times, const std::vecto
   if (t < times.front()) return {FrameStatus::before_first, {}};
   if (t > times.back()) return {FrameStatus::after_last, {}};
   if (t == times.back()) return {FrameStatus::valid, to_long(samples.back())};
-  std::size_t n = 1;
-  while (times[n] <= t) ++n;
+  const auto n = static_cast<std::size_t>(std::upper_bound(times.begin(), times.end(), t) - times.begin());
   if (max_gap && times[n] - times[n - 1] > *max_gap && t != times[n - 1]) return {FrameStatus::gap, {}};
   const long double fraction = static_cast<long double>((t - times[n - 1]).count()) /
                                static_cast<long double>((times[n] - times[n - 1]).count());
