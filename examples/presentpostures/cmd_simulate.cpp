@@ -7,7 +7,10 @@
 
 #include <cstdio>
 #include <fstream>
+#include <memory>
+#include <presentpostures/io/bvh.hpp>
 #include <presentpostures/io/csv.hpp>
+#include <presentpostures/sim/bvh_presenter.hpp>
 #include <presentpostures/sim/simulator.hpp>
 #include <string>
 
@@ -24,7 +27,18 @@ struct SimulateOptions {
 };
 
 void run(const SimulateOptions& options) {
-  sim::Simulator simulator(options.simulation);
+  // --motion: the recorded BVH drives the presenter (retargeted onto the
+  // Kinect skeleton, sim/bvh_presenter.hpp), scaled to a seeded height.
+  std::unique_ptr<sim::Presenter> presenter;
+  if (!options.motion.empty()) {
+    sim::BvhPresenterOptions presenter_options;
+    presenter_options.setting = options.simulation.setting;
+    sim::Random random = sim::Random(options.simulation.seed).fork(11);
+    presenter_options.height_m = random.uniform(1.79, 1.98);
+    presenter = std::make_unique<sim::BvhPresenter>(io::read_bvh_file<double>(options.motion),
+                                                    presenter_options, options.motion);
+  }
+  sim::Simulator simulator(options.simulation, std::move(presenter));
   std::ofstream truth(options.truth);
   if (!truth) throw InputError({options.truth, std::nullopt, std::nullopt, std::nullopt}, "cannot create file");
   truth << "t_ms,x,y,z\n";
@@ -51,7 +65,9 @@ void register_simulate(CLI::App& app) {
   command->add_option("--duration-s", options->simulation.duration_s,
                       "session length; default: calibration plus five rounds of the pattern")
       ->check(CLI::PositiveNumber);
-  command->add_option("--motion", options->motion, "drive the presenter from a recorded BVH")->check(CLI::ExistingFile);
+  command->add_option("--motion", options->motion,
+                      "drive the presenter from a recorded BVH (CMU skeleton names, first frame a T-pose)")
+      ->check(CLI::ExistingFile);
   command->add_option("-o,--output", options->output, "session log (XDF)")->required();
   command->add_option("--truth", options->truth, "true wrist path CSV (t_ms,x,y,z)")->required();
   command->callback([options] { run(*options); });
