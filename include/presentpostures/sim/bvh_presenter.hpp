@@ -65,13 +65,15 @@
 /// 1 s smooth blend from the T-pose to frame 1 (the CMU T-pose is a
 /// separate calibration frame: frame 1 has the arms down), then frames 1 to
 /// N-1 at the file's frame time (slerp between frames for the bone
-/// orientations, lerp for the root), then 0.5 s holding the last frame. The motion has no
-/// board pattern (pattern() is nullptr), so a replay prints no Table I.
+/// orientations, lerp for the root), then 0.5 s holding the last frame.
+/// The motion has no board pattern (pattern() is nullptr), so a replay
+/// prints no Table I.
 
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <optional>
 #include <presentpostures/adapters/kinect_v2.hpp>
 #include <presentpostures/error.hpp>
