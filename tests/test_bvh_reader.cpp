@@ -266,6 +266,8 @@ TEST_CASE("bvh reader: malformed inputs name the line of the problem") {
       {"frame count overflow", replaced(small_file, "Frames: 2", "Frames: 999999999999999999999999"), 26,
        "expected a frame count"},
       {"duplicate name", replaced(small_file, "JOINT Leg", "JOINT Chest"), 15, "duplicate joint name"},
+      {"JOINT after the root closed", replaced(small_file, "}\nMOTION", "}\nJOINT x\n{\nMOTION"), 25,
+       "expected 'MOTION'"},
   };
   for (const auto& c : cases) {
     INFO(c.what);

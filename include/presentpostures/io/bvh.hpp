@@ -459,7 +459,8 @@ BvhMotion<Scalar> parse_bvh(std::string_view text, const std::string& source) {
   };
   std::vector<Open> open;
   std::unordered_set<std::string_view> names;
-  while (token.text == "ROOT" || token.text == "JOINT") {
+  // JOINT continues an open joint (the inner loop stopped at it); at the top level only ROOT.
+  while (token.text == "ROOT" || (token.text == "JOINT" && !open.empty())) {
     const bool root = token.text == "ROOT";
     const Token name = tokens.next();
     if (name.text.empty() || name.text == "{" || name.text == "}")
