@@ -16,7 +16,9 @@ add_executable(presentpostures_cli
   presentpostures/cmd_resample.cpp
   presentpostures/cmd_pattern.cpp
   presentpostures/cmd_receive.cpp
+  presentpostures/cmd_replay.cpp
   presentpostures/cmd_send.cpp
+  presentpostures/cmd_simulate.cpp
   presentpostures/cmd_sync.cpp)
 set_target_properties(presentpostures_cli PROPERTIES OUTPUT_NAME presentpostures)
 target_include_directories(presentpostures_cli PRIVATE presentpostures)

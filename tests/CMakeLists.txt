@@ -59,6 +59,9 @@ if(TARGET presentpostures::metrics)
   presentpostures_add_test(test_metrics test_metrics.cpp LIBS presentpostures::metrics)
   # A session simulated from the CMU BVH, replayed (the replay needs metrics.hpp).
   presentpostures_add_test(test_bvh_presenter test_bvh_presenter.cpp LIBS presentpostures::metrics)
+  # Simulator and replay end to end (sim/, pipeline/: they also need nlohmann_json).
+  find_package(nlohmann_json 3 REQUIRED)
+  presentpostures_add_test(test_replay test_replay.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
 endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   add_subdirectory(cli)

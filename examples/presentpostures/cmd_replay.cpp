@@ -1,4 +1,4 @@
-// presentpostures replay SESSION.xdf [--setup K|KW|KWA|all] [--frame-ms 10] --out DIR
+// presentpostures replay SESSION.xdf [--setup K|KW|KWA|fused|all] [--frame-ms 10] --out DIR
 //
 // Replays a session log (pipeline/replay.hpp) and writes, per setup,
 // DIR/trace_<setup>.csv (t_ms,x,y,z: world frame, metres; nan where the
@@ -97,6 +97,7 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
 
 void run(const ReplayCommandOptions& options) {
   pipeline::ReplayOptions replay_options;
+  replay_options.setups = {Setup::K, Setup::KW, Setup::KWA, Setup::fused};
   if (options.setup != "all") {
     const auto setup = setup_from_string(options.setup);
     if (!setup)
@@ -247,8 +248,8 @@ void register_replay(CLI::App& app) {
   auto options = std::make_shared<ReplayCommandOptions>();
   CLI::App* command = app.add_subcommand("replay", "Replay a session log: traces per setup, BVH, Table I, figure");
   command->add_option("input", options->input, "session log (XDF)")->required()->check(CLI::ExistingFile);
-  command->add_option("--setup", options->setup, "K, KW, KWA or all")
-      ->check(CLI::IsMember({"K", "KW", "KWA", "all"}))
+  command->add_option("--setup", options->setup, "K, KW, KWA, fused or all")
+      ->check(CLI::IsMember({"K", "KW", "KWA", "fused", "all"}))
       ->capture_default_str();
   command->add_option("--frame-ms", options->frame_ms, "frame time (default: the session's, else 10)")
       ->check(CLI::PositiveNumber);

@@ -65,6 +65,9 @@ void register_simulate(CLI::App& app) {
   command->add_option("--duration-s", options->simulation.duration_s,
                       "session length; default: calibration plus five rounds of the pattern")
       ->check(CLI::PositiveNumber);
+  command->add_option("--pen-speed", options->simulation.pen_speed,
+                      "pen speed along the pattern, m/s (default: drawn from 0.25-0.35 by the seed)")
+      ->check(CLI::Range(0.05, 2.0));
   command->add_option("--motion", options->motion,
                       "drive the presenter from a recorded BVH (CMU skeleton names, first frame a T-pose)")
       ->check(CLI::ExistingFile);

@@ -15,7 +15,9 @@ void register_listen(CLI::App& app);
 void register_metrics(CLI::App& app);
 void register_pattern(CLI::App& app);
 void register_receive(CLI::App& app);
+void register_replay(CLI::App& app);
 void register_send(CLI::App& app);
+void register_simulate(CLI::App& app);
 void register_resample(CLI::App& app);
 void register_sync(CLI::App& app);
 

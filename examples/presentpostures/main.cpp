@@ -17,7 +17,9 @@ int main(int argc, char** argv) {
   presentpostures::cli::register_metrics(app);
   presentpostures::cli::register_pattern(app);
   presentpostures::cli::register_receive(app);
+  presentpostures::cli::register_replay(app);
   presentpostures::cli::register_send(app);
+  presentpostures::cli::register_simulate(app);
   presentpostures::cli::register_resample(app);
   presentpostures::cli::register_sync(app);
 

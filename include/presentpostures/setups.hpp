@@ -60,23 +60,27 @@ inline const char* to_string(OrientationSource source) {
   return "unknown";
 }
 
-/// The paper's three setups.
-enum class Setup : std::uint8_t { K, KW, KWA };
+/// The paper's three setups, and the fused one of fusion.hpp (beyond the
+/// paper; its per-bone choice changes frame by frame, so its nominal source
+/// table is K W A's, the bones a watch may drive).
+enum class Setup : std::uint8_t { K, KW, KWA, fused };
 
 inline const char* to_string(Setup setup) {
   switch (setup) {
     case Setup::K: return "K";
     case Setup::KW: return "KW";
     case Setup::KWA: return "KWA";
+    case Setup::fused: return "fused";
   }
   return "unknown";
 }
 
-/// "K", "KW" or "KWA" (as on the command line), or nullopt.
+/// "K", "KW", "KWA" or "fused" (as on the command line), or nullopt.
 inline std::optional<Setup> setup_from_string(std::string_view text) {
   if (text == "K") return Setup::K;
   if (text == "KW") return Setup::KW;
   if (text == "KWA") return Setup::KWA;
+  if (text == "fused") return Setup::fused;
   return std::nullopt;
 }
 
@@ -84,9 +88,9 @@ inline std::optional<Setup> setup_from_string(std::string_view text) {
 /// order) for a presenter whose dominant hand is on `dominant`.
 inline std::vector<OrientationSource> bone_sources(Setup setup, kinect_v2::Side dominant) {
   std::vector<OrientationSource> sources(kinect_v2::joint_count, OrientationSource::kinect);
-  if (setup == Setup::KW || setup == Setup::KWA)
+  if (setup == Setup::KW || setup == Setup::KWA || setup == Setup::fused)
     sources[kinect_v2::index(kinect_v2::wrist(dominant))] = OrientationSource::wrist_watch;
-  if (setup == Setup::KWA)
+  if (setup == Setup::KWA || setup == Setup::fused)
     sources[kinect_v2::index(kinect_v2::elbow(dominant))] = OrientationSource::arm_watch;
   return sources;
 }

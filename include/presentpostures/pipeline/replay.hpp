@@ -45,6 +45,7 @@
 #include <presentpostures/adapters/kinect_v2.hpp>
 #include <presentpostures/calibration.hpp>
 #include <presentpostures/clock.hpp>
+#include <presentpostures/fusion.hpp>
 #include <presentpostures/io/session_log.hpp>
 #include <presentpostures/metrics.hpp>
 #include <presentpostures/pattern.hpp>
@@ -62,6 +63,7 @@ using Vector3 = Eigen::Vector3d;
 /// Options with their defaults.
 struct ReplayOptions {
   std::vector<Setup> setups{Setup::K, Setup::KW, Setup::KWA};
+  FusionOptions fusion;  ///< for Setup::fused
   std::optional<Nanoseconds> frame;  ///< default: the session's frame_ms, else 10 ms
   ClockModel clock_model = ClockModel::skew;
   /// Kinect positions are interpolated only between frames at most this far apart.
@@ -445,23 +447,30 @@ class Replay {
 
     std::map<std::uint32_t, ClockEstimator> replayed;
     ClockEstimator kinect_replayed(kinect_.clock.options());
-    std::priority_queue<detail::TimeOrdered<std::pair<std::size_t, Quaterniond>>,
-                        std::vector<detail::TimeOrdered<std::pair<std::size_t, Quaterniond>>>, std::greater<>>
-        orientation_queue;
+    // XDF interleaves streams chunk by chunk, so only each stream is in
+    // (receive) order: every channel has its own reorder buffer and horizon.
+    using OrientationQueue = std::priority_queue<detail::TimeOrdered<Quaterniond>, std::vector<detail::TimeOrdered<Quaterniond>>,
+                                                 std::greater<>>;
+    std::array<OrientationQueue, channel_count> orientation_queue;
+    std::array<Nanoseconds, channel_count> channel_newest, channel_last;
+    channel_newest.fill(Nanoseconds(std::numeric_limits<std::int64_t>::min()));
+    channel_last.fill(Nanoseconds(std::numeric_limits<std::int64_t>::min()));
     std::priority_queue<detail::TimeOrdered<detail::KinectPositions>, std::vector<detail::TimeOrdered<detail::KinectPositions>>,
                         std::greater<>>
         position_queue;
-    std::deque<detail::KinectPositions> positions;  // ordered, for interpolation
+    Nanoseconds position_newest{std::numeric_limits<std::int64_t>::min()};
+    std::deque<detail::KinectPositions> positions;  // in time order, for interpolation
     std::uint64_t sequence = 0;
-    Nanoseconds newest{std::numeric_limits<std::int64_t>::min()};
-    std::array<Nanoseconds, channel_count> channel_last;
-    channel_last.fill(Nanoseconds(std::numeric_limits<std::int64_t>::min()));
     std::int64_t next_frame = first_frame_;
     const std::int64_t end_frame = first_frame_ + frame_count_;
 
     const std::size_t setups = options_.setups.size();
     std::vector<SetupModeld> models;
-    for (const Setup setup : options_.setups) models.emplace_back(skeleton_, setup, events_.dominant, options_.kinect_mode);
+    std::vector<std::optional<FusedArm>> fused(setups);
+    for (std::size_t s = 0; s < setups; ++s) {
+      models.emplace_back(skeleton_, options_.setups[s], events_.dominant, options_.kinect_mode);
+      if (options_.setups[s] == Setup::fused) fused[s].emplace(models[s].skeleton(), events_.dominant, options_.fusion);
+    }
     std::vector<std::vector<Nanoseconds>> table_times(setups);
     std::vector<std::vector<Point3<double>>> table_points(setups);
     missing_.assign(setups, {});
@@ -472,6 +481,7 @@ class Replay {
     SetupFrame<double> setup_frame(kinect_v2::joint_count);
     Frame<double> frame;
     const std::size_t wrist = kinect_v2::index(kinect_v2::wrist(events_.dominant));
+    std::array<kinect_v2::TrackingState, kinect_v2::joint_count> states{};
 
     const auto in_any_window = [&](Nanoseconds t) {
       for (const auto& w : events_.shape_windows)
@@ -483,17 +493,20 @@ class Replay {
       // Kinect positions: drop frames no longer needed, interpolate.
       while (positions.size() >= 2 && positions[1].time <= f.time) positions.pop_front();
       for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) setup_frame.kinect_position[j].reset();
-      kinect_v2::TrackingState wrist_state = kinect_v2::TrackingState::NotTracked;
+      states.fill(kinect_v2::TrackingState::NotTracked);
       if (positions.size() >= 2 && positions[0].time <= f.time && f.time <= positions[1].time &&
           positions[1].time - positions[0].time <= options_.kinect_max_gap) {
         const double s = static_cast<double>((f.time - positions[0].time).count()) /
                          static_cast<double>(std::max<std::int64_t>(1, (positions[1].time - positions[0].time).count()));
-        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
+        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
           setup_frame.kinect_position[j] = (1 - s) * positions[0].position[j] + s * positions[1].position[j];
-        wrist_state = std::min(positions[0].state[wrist], positions[1].state[wrist]);
+          states[j] = std::min(positions[0].state[j], positions[1].state[j]);
+        }
       } else if (!positions.empty() && positions[0].time == f.time) {
-        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) setup_frame.kinect_position[j] = positions[0].position[j];
-        wrist_state = positions[0].state[wrist];
+        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
+          setup_frame.kinect_position[j] = positions[0].position[j];
+          states[j] = positions[0].state[j];
+        }
       }
       for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
         setup_frame.orientation(OrientationSource::kinect, j) =
@@ -506,10 +519,10 @@ class Replay {
       }
       out.index = f.index;
       out.time = f.time;
-      out.wrist_state = wrist_state;
+      out.wrist_state = states[wrist];
       const bool keep = events_.board && events_.pattern && in_any_window(f.time);
       for (std::size_t s = 0; s < setups; ++s) {
-        out.trace[s] = models[s].trace(setup_frame);
+        out.trace[s] = fused[s] ? fused[s]->update(f.time, setup_frame, states) : models[s].trace(setup_frame);
         if (!out.trace[s].position)
           ++missing_[s][out.trace[s].problem == TraceProblem::anchor_position_missing ? "kinect_position_missing"
                                                                                        : "orientation_missing"];
@@ -518,27 +531,41 @@ class Replay {
           table_points[s].push_back(*out.trace[s].position);
         }
         out.body[s] = body_pose(models[s], setup_frame, last_body[s]);
+        if (fused[s] && out.body[s] && out.trace[s].position) {
+          out.body[s]->world_q_bone[fused[s]->upper_arm_bone()] = fused[s]->upper_arm();
+          out.body[s]->world_q_bone[fused[s]->forearm_bone()] = fused[s]->forearm();
+        }
         last_body[s] = out.body[s];
       }
       sink(out);
     };
 
-    const auto drain = [&](Nanoseconds until) {
-      while (!orientation_queue.empty() && orientation_queue.top().time < until) {
-        const auto& item = orientation_queue.top();
-        const std::size_t c = item.value.first;
-        if (item.time <= channel_last[c]) {
-          ++late_samples_;
-          fprintf(stderr, "late c=%zu t=%lld last=%lld newest=%lld\n", c, (long long)item.time.count(), (long long)channel_last[c].count(), (long long)newest.count());
-        }
-        else if (resampler.push(c, item.time, item.value.second) == SampleStatus::accepted) channel_last[c] = item.time;
-        orientation_queue.pop();
+    const auto release = [&](std::size_t c, Nanoseconds until) {
+      auto& queue = orientation_queue[c];
+      while (!queue.empty() && queue.top().time < until) {
+        const auto& item = queue.top();
+        if (item.time <= channel_last[c])
+          ++late_samples_;  // later than the reorder horizon, or a repeated time
+        else if (resampler.push(c, item.time, item.value) == SampleStatus::accepted)
+          channel_last[c] = item.time;
+        queue.pop();
       }
+    };
+    const auto add_orientation = [&](std::size_t c, Nanoseconds t, const Quaterniond& q) {
+      orientation_queue[c].push({t, sequence++, q});
+      channel_newest[c] = std::max(channel_newest[c], t);
+      release(c, channel_newest[c] - options_.reorder_horizon);
+    };
+    const auto release_positions = [&](Nanoseconds until) {
       while (!position_queue.empty() && position_queue.top().time < until) {
         if (positions.empty() || position_queue.top().time > positions.back().time) positions.push_back(position_queue.top().value);
         position_queue.pop();
       }
-      while (next_frame < end_frame && resampler.pull(frame)) {
+    };
+    const auto pull_frames = [&] {
+      // A frame is emitted once the Kinect positions around it are known too.
+      while (next_frame < end_frame && (positions.empty() ? false : positions.back().time > grid_->time(next_frame)) &&
+             resampler.pull(frame)) {
         emit(frame);
         ++next_frame;
       }
@@ -555,8 +582,7 @@ class Replay {
           ++late_samples_;
           return true;
         }
-        orientation_queue.push({t, sequence++, {watch_channel_index(*channel.role), channel.sensor->world_q_bone(*q)}});
-        newest = std::max(newest, t);
+        add_orientation(watch_channel_index(*channel.role), t, channel.sensor->world_q_bone(*q));
       } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
         if (!kinect_.presenter || k->tracking_id != *kinect_.presenter) return true;
         const Nanoseconds ticks = from_kinect_ticks(k->relative_time_ticks);
@@ -571,15 +597,18 @@ class Replay {
           if (kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))) continue;
           const auto q = safe_normalized(from_wxyz(joint.orientation_wxyz[0], joint.orientation_wxyz[1],
                                                    joint.orientation_wxyz[2], joint.orientation_wxyz[3]));
-          if (q) orientation_queue.push({t, sequence++, {j, *q}});
+          if (q) add_orientation(j, t, *q);
         }
         position_queue.push({t, sequence++, p});
-        newest = std::max(newest, t);
+        position_newest = std::max(position_newest, t);
+        release_positions(position_newest - options_.reorder_horizon);
       }
-      drain(newest - options_.reorder_horizon);
+      pull_frames();
       return true;
     });
-    drain(Nanoseconds(std::numeric_limits<std::int64_t>::max()));
+    const Nanoseconds everything(std::numeric_limits<std::int64_t>::max());
+    for (std::size_t c = 0; c < channel_count; ++c) release(c, everything);
+    release_positions(everything);
     resampler.close_all();
     while (next_frame < end_frame && resampler.pull(frame)) {
       emit(frame);

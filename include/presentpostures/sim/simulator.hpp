@@ -80,6 +80,7 @@ struct SimulationOptions {
   int rounds = 5;
   double duration_s = 0;  ///< 0: as long as `rounds` take; otherwise rounds are added to fill it and the session is cut there
   double frame_ms = 10;   ///< the frame time the session's settings propose for replay
+  double pen_speed = 0;   ///< m/s; 0: drawn from [0.25, 0.35] by the seed
   KinectModel kinect;
   WatchModel watch;
 };
@@ -197,6 +198,7 @@ class Simulator {
     std::int64_t kinect_frame = 0;
     std::array<double, 2> next_watch{watch_random[0].uniform(0, 0.02), watch_random[1].uniform(0, 0.02)};
     const Nanoseconds flush_horizon = std::chrono::milliseconds(400);
+    double next_flush = 0.1;
     while (true) {
       const double t = std::min({next_kinect, next_watch[0], next_watch[1]});
       if (t >= end_s) break;
@@ -217,6 +219,11 @@ class Simulator {
         write(log, pending.top());
         pending.pop();
       }
+      // Chunks as a live recorder writes them: one per stream every 100 ms of session time.
+      if (t >= next_flush) {
+        log.flush();
+        next_flush += 0.1;
+      }
     }
     while (!pending.empty()) {
       write(log, pending.top());
@@ -233,6 +240,7 @@ class Simulator {
     Random r = Random(options.seed).fork(11);
     p.height_m = r.uniform(1.79, 1.98);
     p.pen_speed = r.uniform(0.25, 0.35);
+    if (options.pen_speed > 0) p.pen_speed = options.pen_speed;
     const std::uint64_t seed = Random(options.seed).fork(1).bits();
     auto presenter = std::make_unique<ScriptedPresenter>(p, seed);
     while (options.duration_s > presenter->duration_s()) {

@@ -1,0 +1,213 @@
+// Simulator and replay end to end: determinism, recovered calibration and
+// clocks, trace error against the exact truth, and the paper's setting-2
+// result (K W traces the board better than K under self-occlusion).
+//
+// Bounds were measured on these seeds (see the comments); the seeds of the
+// setting-2 comparison were not used to tune the simulator.
+
+#include <catch2/catch.hpp>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <map>
+#include <presentpostures/pipeline/replay.hpp>
+#include <presentpostures/sim/simulator.hpp>
+#include <string>
+#include <vector>
+
+using namespace presentpostures;
+
+namespace {
+
+struct Truth {
+  std::vector<Nanoseconds> time;
+  std::vector<Eigen::Vector3d> wrist;
+
+  /// The true wrist at t, linearly interpolated between simulated instants.
+  Eigen::Vector3d at(Nanoseconds t) const {
+    const auto it = std::lower_bound(time.begin(), time.end(), t);
+    if (it == time.begin()) return wrist.front();
+    if (it == time.end()) return wrist.back();
+    const auto i = static_cast<std::size_t>(it - time.begin());
+    const double s =
+        static_cast<double>((t - time[i - 1]).count()) / static_cast<double>((time[i] - time[i - 1]).count());
+    return (1 - s) * wrist[i - 1] + s * wrist[i];
+  }
+};
+
+std::string temp_path(const std::string& name) {
+  return (std::filesystem::temp_directory_path() / ("presentpostures_test_replay_" + name)).string();
+}
+
+Truth simulate(const sim::SimulationOptions& options, const std::string& path) {
+  Truth truth;
+  sim::Simulator simulator(options);
+  io::SessionLogWriter log(path, "simulated host clock");
+  simulator.run(log, [&](Nanoseconds t, const Eigen::Vector3d& p) {
+    truth.time.push_back(t);
+    truth.wrist.push_back(p);
+  });
+  log.close();
+  return truth;
+}
+
+struct Replayed {
+  std::vector<Nanoseconds> time;
+  std::vector<std::vector<std::optional<Eigen::Vector3d>>> trace;  // [setup][frame]
+};
+
+Replayed replay(pipeline::Replay& replay) {
+  Replayed out;
+  replay.prepare();
+  out.trace.resize(3);
+  replay.run([&](const pipeline::ReplayFrame& frame) {
+    out.time.push_back(frame.time);
+    for (std::size_t s = 0; s < 3; ++s) out.trace[s].push_back(frame.trace[s].position);
+  });
+  return out;
+}
+
+double median(std::vector<double> v) {
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
+std::string read_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+double fit_mean(const pipeline::Replay& r, std::size_t setup, BoardShapeId shape) {
+  for (const auto& [id, entry] : r.table()[setup])
+    if (id == shape) return entry.metrics->shape_fit.mean;
+  FAIL("shape missing from Table I");
+  return 0;
+}
+
+}  // namespace
+
+TEST_CASE("the simulator is deterministic: same seed, same bytes", "[sim]") {
+  sim::SimulationOptions options;
+  options.seed = 5;
+  options.rounds = 1;
+  const std::string a = temp_path("det_a.xdf"), b = temp_path("det_b.xdf"), c = temp_path("det_c.xdf");
+  const Truth truth_a = simulate(options, a);
+  const Truth truth_b = simulate(options, b);
+  options.seed = 6;
+  simulate(options, c);
+  CHECK(read_bytes(a) == read_bytes(b));
+  CHECK(read_bytes(a) != read_bytes(c));
+  CHECK(truth_a.time == truth_b.time);
+  CHECK(truth_a.wrist == truth_b.wrist);
+  for (const auto& path : {a, b, c}) std::filesystem::remove(path);
+}
+
+TEST_CASE("the scripted presenter traces the pattern exactly", "[sim]") {
+  sim::SimulationOptions options;
+  options.seed = 9;
+  sim::Simulator simulator(options);
+  const auto& presenter = simulator.presenter();
+  double worst = 0;
+  std::size_t checked = 0;
+  for (const auto& phase : presenter.phases()) {
+    if (phase.kind != sim::PhaseKind::draw) continue;
+    const auto& shape = presenter.pattern()->shape(static_cast<BoardShapeId>(phase.shape));
+    for (double t = phase.begin_s; t < phase.end_s; t += 0.05) {
+      const Eigen::Vector3d wrist = presenter.pose(t).position[presenter.wrist_index()];
+      const Eigen::Vector2d board = presenter.board().board_from_world(wrist);
+      double nearest = 1e9;
+      for (const auto& p : shape.board_points) nearest = std::min(nearest, (p - board).norm());
+      worst = std::max(worst, nearest);
+      ++checked;
+    }
+  }
+  REQUIRE(checked > 1000);
+  // The drawn line wobbles by at most sqrt(2) * 3 mm around the pattern, plus the 1 mm quantisation.
+  CHECK(worst < 0.0055);
+}
+
+TEST_CASE("replay recovers calibration, clocks and the wrist path (setting 1)", "[replay]") {
+  sim::SimulationOptions options;
+  options.seed = 11;
+  options.setting = 1;
+  const std::string path = temp_path("s1.xdf");
+  const Truth truth = simulate(options, path);
+  sim::Simulator reference(options);  // the same seed gives the same hidden truth
+
+  pipeline::Replay r(path, {});
+  const Replayed out = replay(r);
+  REQUIRE(r.late_samples() == 0);
+  REQUIRE(r.watches().size() == 2);
+  for (const auto& watch : r.watches()) {
+    const auto& true_watch =
+        *std::find_if(reference.watches().begin(), reference.watches().end(),
+                      [&](const sim::WatchTruth& w) { return w.source + "-0" == watch.identity; });
+    REQUIRE(watch.sensor);
+    // Clock: the host-per-sensor rate is 1/(1 + skew) - 1; fitted to a fraction of a ppm.
+    const double true_rate_ppm = (1 / (1 + true_watch.skew_ppm * 1e-6) - 1) * 1e6;
+    CHECK(std::abs(watch.clock.segment(0).line.skew_ppm() - true_rate_ppm) < 2.0);
+    // Common time of the watch's reading at host 0: late by the link's minimum delay (8 ms).
+    const Nanoseconds common =
+        watch.clock.to_common(0, std::chrono::milliseconds(true_watch.timestamp_at_zero_ms));
+    CHECK(to_milliseconds(common) > 6.0);
+    CHECK(to_milliseconds(common) < 10.0);
+    // Coordinate offset: the user aligned the watch with N(0, 1.5 deg) per axis error, so up to ~6 deg.
+    CHECK(detail::degrees(angular_distance(*watch.coordinate.offset, true_watch.world_q_earth_initial)) <
+          6.0);
+    // Bone offset: adds the default-pose error (3 deg per axis) of the arm: up to ~12 deg.
+    CHECK(detail::degrees(angular_distance(*watch.bone.offset, true_watch.sensor_q_bone)) < 12.0);
+    CHECK(watch.coordinate.quality.max_spread_deg < 2.0);
+  }
+  // Bone lengths of the dominant arm, from the Kinect's tracked frames, within 2 cm of the body's.
+  for (const std::size_t bone : {reference.presenter().elbow_index(), reference.presenter().wrist_index()})
+    CHECK(std::abs(r.skeleton().bone(bone).length - reference.presenter().skeleton().bone(bone).length) <
+          0.02);
+
+  // Wrist error against the exact truth at the frame times, while drawing.
+  // Measured on this seed: median K 3.7 cm, K W 4.5 cm, K W A 3.3 cm; the
+  // time axis itself is part of it (the Kinect's 45 ms latency is invisible
+  // to eq. 3, which maps it 45 ms late; the watches 8 ms late).
+  const std::array<double, 3> bound{0.045, 0.055, 0.045};
+  for (std::size_t s = 0; s < 3; ++s) {
+    std::vector<double> errors;
+    for (std::size_t k = 0; k < out.time.size(); ++k) {
+      bool drawing = false;
+      for (const auto& w : r.events().shape_windows) drawing |= out.time[k] >= w.begin && out.time[k] < w.end;
+      if (drawing && out.trace[s][k]) errors.push_back((*out.trace[s][k] - truth.at(out.time[k])).norm());
+    }
+    REQUIRE(errors.size() > 5000);
+    WARN("setup " << s << " median wrist error " << median(errors) << " m");
+    CHECK(median(errors) < bound[s]);
+  }
+  std::filesystem::remove(path);
+}
+
+TEST_CASE("setting 2: K W traces the board better than K (the paper's result)", "[replay]") {
+  // Seeds 31-33 were not used while building the simulator.
+  for (const std::uint64_t seed : {31u, 32u, 33u}) {
+    sim::SimulationOptions options;
+    options.seed = seed;
+    options.setting = 2;
+    const std::string path = temp_path("s2_" + std::to_string(seed) + ".xdf");
+    simulate(options, path);
+    pipeline::Replay r(path, {});
+    replay(r);
+    INFO("seed " << seed);
+    for (const BoardShapeId shape : {BoardShapeId::large_rectangle, BoardShapeId::large_circle}) {
+      const double k = fit_mean(r, 0, shape), kw = fit_mean(r, 1, shape);
+      INFO("shape fit K " << k << " K W " << kw);
+      CHECK(kw < k);
+    }
+    std::filesystem::remove(path);
+  }
+}
+
+TEST_CASE("replay refuses a file that is not a session log", "[replay]") {
+  const std::string path = temp_path("not_xdf.xdf");
+  std::ofstream(path) << "t_ms,x\n1,2\n";
+  pipeline::Replay r(path, {});
+  CHECK_THROWS_AS(r.prepare(), InputError);
+  std::filesystem::remove(path);
+  pipeline::Replay missing(temp_path("does_not_exist.xdf"), {});
+  CHECK_THROWS_WITH(missing.prepare(), Catch::Contains("cannot open file"));
+}
