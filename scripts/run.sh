@@ -12,9 +12,11 @@ cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=Release >/dev/null
 
 case "${1:-}" in
   demo)
+    # The main job: replay the bundled simulated session (setting 2, see
+    # examples/data/README.md), print Table I, write traces, BVH and figure.
     cmake --build "$build" -j "$jobs" --target presentpostures_cli
-    "$build/examples/presentpostures" calibrate "$root/tests/data/broad_07_fast_rotation_B.csv" \
-      --quaternion-columns opt_qw,opt_qx,opt_qy,opt_qz --align-ms 0,20000 --pose-ms 170000,184000
+    "$build/examples/presentpostures" replay "$root/examples/data/session_setting2.xdf" --out "$build/demo"
+    echo "outputs: $build/demo (trace_<setup>.csv, motion_<setup>.bvh, report.json, traces.svg)"
     ;;
   test)
     cmake --build "$build" -j "$jobs"
