@@ -8,7 +8,9 @@ build=${PRESENTPOSTURES_BUILD_DIR:-$root/build}
 jobs=${PRESENTPOSTURES_JOBS:-2}
 
 bash "$root/scripts/install-deps.sh"
-cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=Release >/dev/null
+# PRESENTPOSTURES_CMAKE_ARGS: extra configure options (CI passes -DPRESENTPOSTURES_WERROR=ON).
+# shellcheck disable=SC2086
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=Release ${PRESENTPOSTURES_CMAKE_ARGS:-} >/dev/null
 
 case "${1:-}" in
   demo)
