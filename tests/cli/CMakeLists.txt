@@ -57,3 +57,15 @@ presentpostures_add_cli_test(cli_metrics_pattern_self
   "metrics|${CMAKE_CURRENT_BINARY_DIR}/circle.csv|--truth|${CMAKE_CURRENT_BINARY_DIR}/circle.csv"
   "JSON_KEYS=${json_keys}" "JSON_RANGES=shape_fit.max:0:0|shape_coverage.max:0:0")
 set_tests_properties(cli_metrics_pattern_self PROPERTIES FIXTURES_REQUIRED cli_circle)
+
+# simulate and replay: the bundled session's Table I, and bad input exits 2 with the reason.
+set(bundled ${PROJECT_SOURCE_DIR}/examples/data/session_setting2.xdf)
+presentpostures_add_cli_test(cli_replay_bundled "replay|${bundled}|--out|${CMAKE_CURRENT_BINARY_DIR}/replay_bundled"
+  "EXPECT_STDOUT=Table I.*K +rectangle.*KW +circle.*KWA +rectangle.*fused +circle")
+presentpostures_add_cli_test(cli_replay_not_xdf "replay|${data}/trace_2d.csv|--out|${CMAKE_CURRENT_BINARY_DIR}/replay_bad"
+  EXPECT_RC=2 "EXPECT_STDERR=trace_2d.csv \\(byte 0\\): not an XDF file" "EXPECT_STDOUT=^$")
+presentpostures_add_cli_test(cli_replay_bad_setup "replay|${bundled}|--setup|KX|--out|${CMAKE_CURRENT_BINARY_DIR}/replay_bad"
+  EXPECT_RC=2 "EXPECT_STDERR=--setup")
+presentpostures_add_cli_test(cli_simulate_bad_setting "simulate|--seed|1|--setting|3|-o|x.xdf|--truth|x.csv"
+  EXPECT_RC=2 "EXPECT_STDERR=--setting")
+presentpostures_add_cli_test(cli_simulate_short "simulate|--seed|3|--duration-s|5|-o|${CMAKE_CURRENT_BINARY_DIR}/short.xdf|--truth|${CMAKE_CURRENT_BINARY_DIR}/short.csv")
