@@ -19,7 +19,8 @@ Quaterniond random_rotation(std::mt19937_64& rng) {
 Quaterniond noise_rotation(std::mt19937_64& rng, double sigma) {
   std::normal_distribution<double> normal(0, sigma);
   const Eigen::Vector3d v(normal(rng), normal(rng), normal(rng));
-  return Quaterniond(Eigen::AngleAxisd(v.norm(), v.norm() > 0 ? Eigen::Vector3d(v.normalized()) : Eigen::Vector3d::UnitX()));
+  return Quaterniond(
+      Eigen::AngleAxisd(v.norm(), v.norm() > 0 ? Eigen::Vector3d(v.normalized()) : Eigen::Vector3d::UnitX()));
 }
 
 template <class Scalar>
@@ -49,7 +50,8 @@ TEMPLATE_TEST_CASE("calibration round trip reproduces the true bone orientation"
     const Quaterniond world_q_bone_default = random_rotation(rng);
     // world_q_sensor = aligned in the alignment pose.
     const Quaterniond earth_q_sensor_aligned = true_world_q_earth.conjugate() * aligned;
-    const Quaterniond earth_q_sensor_default = reading(true_world_q_earth, world_q_bone_default, true_sensor_q_bone);
+    const Quaterniond earth_q_sensor_default =
+        reading(true_world_q_earth, world_q_bone_default, true_sensor_q_bone);
 
     const Quaternion<Scalar> world_q_earth =
         coordinate_offset(cast<Scalar>(earth_q_sensor_aligned), cast<Scalar>(aligned));
@@ -59,7 +61,8 @@ TEMPLATE_TEST_CASE("calibration round trip reproduces the true bone orientation"
     for (int k = 0; k < 5; ++k) {
       const Quaterniond world_q_bone = random_rotation(rng);
       const auto earth_q_sensor = cast<Scalar>(reading(true_world_q_earth, world_q_bone, true_sensor_q_bone));
-      worst = std::max(worst, angular_distance(sensor.world_q_bone(earth_q_sensor), cast<Scalar>(world_q_bone)));
+      worst =
+          std::max(worst, angular_distance(sensor.world_q_bone(earth_q_sensor), cast<Scalar>(world_q_bone)));
     }
   }
   CHECK(worst < tolerance);
@@ -73,7 +76,8 @@ TEST_CASE("eq. 1 and eq. 2 agree with a plain rotation-matrix chain", "[calibrat
     const Eigen::Matrix3d chain = c.toRotationMatrix() * s.toRotationMatrix() * b.toRotationMatrix();
     CHECK((bone_orientation(c, s, b).toRotationMatrix() - chain).norm() < 1e-14);
     // Eq. 2 as matrices: (D^T C S)^T.
-    const Eigen::Matrix3d offset = (d.toRotationMatrix().transpose() * c.toRotationMatrix() * s.toRotationMatrix()).transpose();
+    const Eigen::Matrix3d offset =
+        (d.toRotationMatrix().transpose() * c.toRotationMatrix() * s.toRotationMatrix()).transpose();
     CHECK((bone_offset(c, s, d).toRotationMatrix() - offset).norm() < 1e-14);
   }
 }
@@ -88,9 +92,11 @@ TEST_CASE("windowed calibration error shrinks like 1/sqrt(N)", "[calibration][no
     const int trials = 1000;
     for (int trial = 0; trial < trials; ++trial) {
       const Quaterniond true_world_q_earth = random_rotation(rng);
-      const Quaterniond earth_q_sensor_aligned = true_world_q_earth.conjugate() * options.world_q_sensor_aligned;
+      const Quaterniond earth_q_sensor_aligned =
+          true_world_q_earth.conjugate() * options.world_q_sensor_aligned;
       std::vector<Quaterniond> window;
-      for (int i = 0; i < window_size; ++i) window.push_back(earth_q_sensor_aligned * noise_rotation(rng, sigma));
+      for (int i = 0; i < window_size; ++i)
+        window.push_back(earth_q_sensor_aligned * noise_rotation(rng, sigma));
       const auto estimate = estimate_coordinate_offset(window, options);
       REQUIRE(estimate);
       sum += angular_distance(*estimate.offset, true_world_q_earth);
@@ -114,7 +120,8 @@ TEST_CASE("calibration edge cases", "[calibration]") {
 
   SECTION("q and -q give the same offsets") {
     const auto plus = estimate_coordinate_offset(std::vector<Quaterniond>{sample}, options);
-    const auto minus = estimate_coordinate_offset(std::vector<Quaterniond>{Quaterniond(-sample.coeffs())}, options);
+    const auto minus =
+        estimate_coordinate_offset(std::vector<Quaterniond>{Quaterniond(-sample.coeffs())}, options);
     REQUIRE(plus);
     REQUIRE(minus);
     CHECK(plus.offset->coeffs().isApprox(minus.offset->coeffs(), 1e-15));
@@ -124,8 +131,9 @@ TEST_CASE("calibration edge cases", "[calibration]") {
     CHECK(mixed.quality.max_spread_deg < 1e-6);
     const auto bone_plus = estimate_bone_offset(*plus.offset, std::vector<Quaterniond>{sample},
                                                 Quaterniond::Identity(), options);
-    const auto bone_minus = estimate_bone_offset(*plus.offset, std::vector<Quaterniond>{Quaterniond(-sample.coeffs())},
-                                                 Quaterniond::Identity(), options);
+    const auto bone_minus =
+        estimate_bone_offset(*plus.offset, std::vector<Quaterniond>{Quaterniond(-sample.coeffs())},
+                             Quaterniond::Identity(), options);
     CHECK(bone_plus.offset->coeffs().isApprox(bone_minus.offset->coeffs(), 1e-15));
   }
   SECTION("zero, NaN and empty windows are refused with a reason") {
@@ -138,7 +146,8 @@ TEST_CASE("calibration edge cases", "[calibration]") {
   }
   SECTION("non-unit samples are normalised") {
     const auto unit = estimate_coordinate_offset(std::vector<Quaterniond>{sample}, options);
-    const auto scaled = estimate_coordinate_offset(std::vector<Quaterniond>{Quaterniond(2.5 * sample.coeffs())}, options);
+    const auto scaled =
+        estimate_coordinate_offset(std::vector<Quaterniond>{Quaterniond(2.5 * sample.coeffs())}, options);
     CHECK(scaled.offset->coeffs().isApprox(unit.offset->coeffs(), 1e-15));
   }
   SECTION("a window with movement is refused") {
@@ -160,18 +169,23 @@ TEST_CASE("calibration edge cases", "[calibration]") {
           Quaterniond(Eigen::AngleAxisd(M_PI, Eigen::Vector3d(1, 1, 0).normalized()))}) {
       for (const Quaterniond& true_sensor_q_bone : {Quaterniond::Identity(), Quaterniond(0, 0, 1, 0)}) {
         const Quaterniond aligned = options.world_q_sensor_aligned;
-        const auto c = estimate_coordinate_offset(std::vector<Quaterniond>{true_world_q_earth.conjugate() * aligned}, options);
+        const auto c = estimate_coordinate_offset(
+            std::vector<Quaterniond>{true_world_q_earth.conjugate() * aligned}, options);
         REQUIRE(c);
         CHECK(angular_distance(*c.offset, true_world_q_earth) < 1e-15);
         const Quaterniond d = Quaterniond::Identity();
-        const auto b = estimate_bone_offset(*c.offset, std::vector<Quaterniond>{reading(true_world_q_earth, d, true_sensor_q_bone)}, d, options);
+        const auto b = estimate_bone_offset(
+            *c.offset, std::vector<Quaterniond>{reading(true_world_q_earth, d, true_sensor_q_bone)}, d,
+            options);
         REQUIRE(b);
         CHECK(angular_distance(*b.offset, true_sensor_q_bone) < 1e-15);
       }
     }
   }
   SECTION("the identity alignment is the paper's eq. literally: q_coordinate_offset = q_sensor^-1") {
-    CHECK(coordinate_offset(sample, Quaterniond::Identity()).coeffs().isApprox(sample.conjugate().coeffs(), 1e-15));
+    CHECK(coordinate_offset(sample, Quaterniond::Identity())
+              .coeffs()
+              .isApprox(sample.conjugate().coeffs(), 1e-15));
   }
 }
 
@@ -191,7 +205,8 @@ TEST_CASE("real data: BROAD optical orientations, calibrated on their still wind
   REQUIRE(file);
   io::CsvReader csv(file, path);
   csv.read_header();
-  const std::size_t t_col = csv.column("t_ms"), w_col = csv.column("opt_qw"), moving_col = csv.column("movement");
+  const std::size_t t_col = csv.column("t_ms"), w_col = csv.column("opt_qw"),
+                    moving_col = csv.column("movement");
   struct Sample {
     Nanoseconds t;
     Quaterniond q;
@@ -199,7 +214,8 @@ TEST_CASE("real data: BROAD optical orientations, calibrated on their still wind
   };
   std::vector<Sample> samples;
   while (csv.next_row()) {
-    const Quaterniond q = from_wxyz(csv.number(w_col), csv.number(w_col + 1), csv.number(w_col + 2), csv.number(w_col + 3));
+    const Quaterniond q =
+        from_wxyz(csv.number(w_col), csv.number(w_col + 1), csv.number(w_col + 2), csv.number(w_col + 3));
     if (check_quaternion(q) != QuaternionProblem::none) continue;  // optical dropout
     samples.push_back({csv.milliseconds(t_col), q.normalized(), csv.number(moving_col) != 0});
   }
@@ -212,7 +228,8 @@ TEST_CASE("real data: BROAD optical orientations, calibrated on their still wind
     if (!s.moving && s.t < samples.front().t + std::chrono::seconds(2)) first_window.push_back(s.q);
     if (!s.moving && s.t > samples.back().t - std::chrono::seconds(2)) last_window.push_back(s.q);
   }
-  const auto first_moving = std::find_if(samples.begin(), samples.end(), [](const Sample& s) { return s.moving; });
+  const auto first_moving =
+      std::find_if(samples.begin(), samples.end(), [](const Sample& s) { return s.moving; });
   REQUIRE(first_moving != samples.end());
   for (auto it = first_moving; it != samples.end() && it->t < first_moving->t + std::chrono::seconds(2); ++it)
     moving_window.push_back(it->q);
@@ -231,13 +248,15 @@ TEST_CASE("real data: BROAD optical orientations, calibrated on their still wind
   const auto first_mean = average_orientations(first_window);
   const auto last_mean = average_orientations(last_window);
   // The alignment window's mean sensor orientation lands on the alignment pose...
-  CHECK(angular_distance(Quaterniond(*coordinate.offset * first_mean->mean), options.world_q_sensor_aligned) < 1e-12);
+  CHECK(angular_distance(Quaterniond(*coordinate.offset * first_mean->mean), options.world_q_sensor_aligned) <
+        1e-12);
   // ...and the default-pose window's mean bone on the default bone.
   CHECK(angular_distance(sensor.world_q_bone(last_mean->mean), world_q_bone_default) < 1e-12);
   // Eq. (1) is a rigid re-framing: the rotation between any two real samples is kept.
   for (std::size_t i = 1; i < samples.size(); i += 97) {
     const double sensor_angle = angular_distance(samples[i - 1].q, samples[i].q);
-    const double bone_angle = angular_distance(sensor.world_q_bone(samples[i - 1].q), sensor.world_q_bone(samples[i].q));
+    const double bone_angle =
+        angular_distance(sensor.world_q_bone(samples[i - 1].q), sensor.world_q_bone(samples[i].q));
     CHECK(std::abs(sensor_angle - bone_angle) < 1e-12);
   }
   // The first 2 s of real movement are refused as a calibration window.

@@ -40,7 +40,9 @@ nlohmann::json quality_json(const WindowQuality<double>& quality) {
 
 Quaterniond option_quaternion(const std::vector<double>& wxyz, const std::string& option) {
   const auto q = safe_normalized(from_wxyz(wxyz[0], wxyz[1], wxyz[2], wxyz[3]));
-  if (!q) throw InputError({"command line", std::nullopt, std::nullopt, std::nullopt}, option + ": zero or NaN quaternion");
+  if (!q)
+    throw InputError({"command line", std::nullopt, std::nullopt, std::nullopt},
+                     option + ": zero or NaN quaternion");
   return *q;
 }
 
@@ -102,8 +104,9 @@ void run(const CalibrateOptions& options) {
   // land on the alignment pose and the default-pose window on the default bone.
   const CalibratedSensord sensor(*coordinate.offset, *bone.offset);
   const auto pose_mean = average_orientations(pose_samples);
-  out["check"] = {{"default_pose_error_deg",
-                   detail::degrees(angular_distance(sensor.world_q_bone(pose_mean->mean), world_q_bone_default))}};
+  out["check"] = {
+      {"default_pose_error_deg",
+       detail::degrees(angular_distance(sensor.world_q_bone(pose_mean->mean), world_q_bone_default))}};
   std::cout << out.dump(2) << '\n';
 }
 
@@ -112,13 +115,15 @@ void run(const CalibrateOptions& options) {
 void register_calibrate(CLI::App& app) {
   auto options = std::make_shared<CalibrateOptions>();
   CLI::App* command = app.add_subcommand(
-      "calibrate", "Coordinate and bone offsets (eqs. 1-2) from an alignment window and a default-pose window");
+      "calibrate",
+      "Coordinate and bone offsets (eqs. 1-2) from an alignment window and a default-pose window");
   command->add_option("input", options->input, "CSV with a time column (decimal ms) and quaternion columns")
       ->required();
   command->add_option("--time-column", options->time_column, "name of the time column (decimal milliseconds)")
       ->capture_default_str();
-  command->add_option("--quaternion-columns", options->quaternion_columns,
-                      "names of the w,x,y,z columns, in that order")
+  command
+      ->add_option("--quaternion-columns", options->quaternion_columns,
+                   "names of the w,x,y,z columns, in that order")
       ->delimiter(',')
       ->expected(4)
       ->capture_default_str();
@@ -134,8 +139,9 @@ void register_calibrate(CLI::App& app) {
       ->delimiter(',')
       ->expected(4)
       ->capture_default_str();
-  command->add_option("--aligned-pose", options->aligned_wxyz,
-                      "world_q_sensor in the alignment pose as w,x,y,z (default: the paper's pose)")
+  command
+      ->add_option("--aligned-pose", options->aligned_wxyz,
+                   "world_q_sensor in the alignment pose as w,x,y,z (default: the paper's pose)")
       ->delimiter(',')
       ->expected(4);
   command->add_option("--max-spread-deg", options->max_spread_deg, "refuse windows that spread more")

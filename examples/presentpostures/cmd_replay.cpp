@@ -75,7 +75,8 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
       if (watch.bone.offset && true_bone)
         check["bone_offset_error_deg"] = detail::degrees(angular_distance(*watch.bone.offset, *true_bone));
       if (watch.coordinate.offset && true_coordinate)
-        check["coordinate_offset_error_deg"] = detail::degrees(angular_distance(*watch.coordinate.offset, *true_coordinate));
+        check["coordinate_offset_error_deg"] =
+            detail::degrees(angular_distance(*watch.coordinate.offset, *true_coordinate));
       if (watch.clock.segment_count() > 0) {
         const ClockSegment seg = watch.clock.segment(0);
         const double true_skew = entry.value("skew_ppm", 0.0);
@@ -85,8 +86,10 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
         const double zero_ms = entry.value("timestamp_at_zero_ms", 0.0);
         for (const double host_s : {0.0, to_milliseconds(watch.last_common) * 1e-3}) {
           const double timestamp_ms = zero_ms + host_s * 1e3 * (1 + true_skew * 1e-6);
-          const Nanoseconds common = watch.clock.to_common(0, Nanoseconds(static_cast<std::int64_t>(std::llround(timestamp_ms * 1e6))));
-          check[host_s == 0.0 ? "clock_error_at_start_ms" : "clock_error_at_end_ms"] = to_milliseconds(common) - host_s * 1e3;
+          const Nanoseconds common = watch.clock.to_common(
+              0, Nanoseconds(static_cast<std::int64_t>(std::llround(timestamp_ms * 1e6))));
+          check[host_s == 0.0 ? "clock_error_at_start_ms" : "clock_error_at_end_ms"] =
+              to_milliseconds(common) - host_s * 1e3;
         }
       }
       out.push_back(check);
@@ -101,10 +104,12 @@ void run(const ReplayCommandOptions& options) {
   if (options.setup != "all") {
     const auto setup = setup_from_string(options.setup);
     if (!setup)
-      throw InputError({"command line", std::nullopt, std::nullopt, std::nullopt}, "--setup: unknown setup '" + options.setup + "'");
+      throw InputError({"command line", std::nullopt, std::nullopt, std::nullopt},
+                       "--setup: unknown setup '" + options.setup + "'");
     replay_options.setups = {*setup};
   }
-  if (options.frame_ms > 0) replay_options.frame = Nanoseconds(static_cast<std::int64_t>(std::llround(options.frame_ms * 1e6)));
+  if (options.frame_ms > 0)
+    replay_options.frame = Nanoseconds(static_cast<std::int64_t>(std::llround(options.frame_ms * 1e6)));
   std::filesystem::create_directories(options.out);
 
   pipeline::Replay replay(options.input, replay_options);
@@ -119,7 +124,8 @@ void run(const ReplayCommandOptions& options) {
     trace_files.push_back(std::make_unique<std::ofstream>(options.out + "/trace_" + name + ".csv"));
     *trace_files.back() << "t_ms,x,y,z\n";
     bvh_files.push_back(std::make_unique<std::ofstream>(options.out + "/motion_" + name + ".bvh"));
-    bvh.push_back(std::make_unique<io::BvhWriter<double>>(*bvh_files.back(), replay.skeleton(), frame_count, replay.frame()));
+    bvh.push_back(std::make_unique<io::BvhWriter<double>>(*bvh_files.back(), replay.skeleton(), frame_count,
+                                                          replay.frame()));
   }
   // Board-plane polylines for the figure: points inside shape windows, broken at window edges.
   std::vector<std::vector<std::vector<Eigen::Vector2d>>> figure(setups.size());
@@ -158,15 +164,17 @@ void run(const ReplayCommandOptions& options) {
       }
     }
     if (progress && (++done % 1000 == 0 || done == frame_count))
-      std::fprintf(stderr, "\rreplay: frame %zu of %zu (%3.0f%%)", done, frame_count,
-                   100.0 * static_cast<double>(done) / static_cast<double>(std::max<std::size_t>(1, frame_count)));
+      std::fprintf(
+          stderr, "\rreplay: frame %zu of %zu (%3.0f%%)", done, frame_count,
+          100.0 * static_cast<double>(done) / static_cast<double>(std::max<std::size_t>(1, frame_count)));
   });
   if (progress) std::fprintf(stderr, "\n");
   for (std::size_t s = 0; s < setups.size(); ++s) {
     bvh[s]->finish();
     trace_files[s]->close();
     bvh_files[s]->close();
-    if (!*trace_files[s] || !*bvh_files[s]) throw std::runtime_error("writing the outputs in " + options.out + " failed");
+    if (!*trace_files[s] || !*bvh_files[s])
+      throw std::runtime_error("writing the outputs in " + options.out + " failed");
   }
 
   nlohmann::json report;
@@ -182,11 +190,13 @@ void run(const ReplayCommandOptions& options) {
   if (replay.kinect().presenter) report["kinect"]["presenter_tracking_id"] = *replay.kinect().presenter;
   nlohmann::json lengths = nlohmann::json::object();
   for (std::size_t b = 0; b < replay.skeleton().size(); ++b)
-    if (replay.bone_lengths().length[b]) lengths[replay.skeleton().bone(b).name] = *replay.bone_lengths().length[b];
+    if (replay.bone_lengths().length[b])
+      lengths[replay.skeleton().bone(b).name] = *replay.bone_lengths().length[b];
   report["bone_lengths_m"] = lengths;
   nlohmann::json watches = nlohmann::json::array();
   for (const auto& watch : replay.watches()) {
-    nlohmann::json j = {{"sensor", watch.identity}, {"packets", watch.packets}, {"clock", clock_json(watch.clock)}};
+    nlohmann::json j = {
+        {"sensor", watch.identity}, {"packets", watch.packets}, {"clock", clock_json(watch.clock)}};
     if (watch.role) j["role"] = to_string(*watch.role);
     if (watch.role) j["coordinate_offset"] = offset_json(watch.coordinate);
     if (watch.role) j["bone_offset"] = offset_json(watch.bone);
@@ -201,8 +211,8 @@ void run(const ReplayCommandOptions& options) {
   if (board) {
     nlohmann::json table = nlohmann::json::object();
     std::printf("Table I: distance of the large rectangle and circle traces to the ground truth [cm]\n");
-    std::printf("%-6s %-10s %9s %9s %13s %13s %8s\n", "setup", "shape", "fit_mean", "fit_std", "coverage_mean",
-                "coverage_std", "points");
+    std::printf("%-6s %-10s %9s %9s %13s %13s %8s\n", "setup", "shape", "fit_mean", "fit_std",
+                "coverage_mean", "coverage_std", "points");
     for (std::size_t s = 0; s < setups.size(); ++s) {
       nlohmann::json entry = nlohmann::json::object();
       for (const auto& [shape, value] : replay.table()[s]) {
@@ -246,7 +256,8 @@ void run(const ReplayCommandOptions& options) {
 
 void register_replay(CLI::App& app) {
   auto options = std::make_shared<ReplayCommandOptions>();
-  CLI::App* command = app.add_subcommand("replay", "Replay a session log: traces per setup, BVH, Table I, figure");
+  CLI::App* command =
+      app.add_subcommand("replay", "Replay a session log: traces per setup, BVH, Table I, figure");
   command->add_option("input", options->input, "session log (XDF)")->required()->check(CLI::ExistingFile);
   command->add_option("--setup", options->setup, "K, KW, KWA, fused or all")
       ->check(CLI::IsMember({"K", "KW", "KWA", "fused", "all"}))

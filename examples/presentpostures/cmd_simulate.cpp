@@ -40,7 +40,8 @@ void run(const SimulateOptions& options) {
   }
   sim::Simulator simulator(options.simulation, std::move(presenter));
   std::ofstream truth(options.truth);
-  if (!truth) throw InputError({options.truth, std::nullopt, std::nullopt, std::nullopt}, "cannot create file");
+  if (!truth)
+    throw InputError({options.truth, std::nullopt, std::nullopt, std::nullopt}, "cannot create file");
   truth << "t_ms,x,y,z\n";
   io::SessionLogWriter log(options.output, "simulated host clock");
   char line[160];
@@ -57,19 +58,25 @@ void run(const SimulateOptions& options) {
 
 void register_simulate(CLI::App& app) {
   auto options = std::make_shared<SimulateOptions>();
-  CLI::App* command = app.add_subcommand("simulate", "Write a seeded synthetic session log and its ground truth");
+  CLI::App* command =
+      app.add_subcommand("simulate", "Write a seeded synthetic session log and its ground truth");
   command->add_option("--seed", options->simulation.seed, "random seed (same seed, same bytes)")->required();
-  command->add_option("--setting", options->simulation.setting, "1: presenter faces the Kinect, 2: faces the board")
+  command
+      ->add_option("--setting", options->simulation.setting,
+                   "1: presenter faces the Kinect, 2: faces the board")
       ->check(CLI::IsMember({1, 2}))
       ->capture_default_str();
-  command->add_option("--duration-s", options->simulation.duration_s,
-                      "session length; default: calibration plus five rounds of the pattern")
+  command
+      ->add_option("--duration-s", options->simulation.duration_s,
+                   "session length; default: calibration plus five rounds of the pattern")
       ->check(CLI::PositiveNumber);
-  command->add_option("--pen-speed", options->simulation.pen_speed,
-                      "pen speed along the pattern, m/s (default: drawn from 0.25-0.35 by the seed)")
+  command
+      ->add_option("--pen-speed", options->simulation.pen_speed,
+                   "pen speed along the pattern, m/s (default: drawn from 0.25-0.35 by the seed)")
       ->check(CLI::Range(0.05, 2.0));
-  command->add_option("--motion", options->motion,
-                      "drive the presenter from a recorded BVH (CMU skeleton names, first frame a T-pose)")
+  command
+      ->add_option("--motion", options->motion,
+                   "drive the presenter from a recorded BVH (CMU skeleton names, first frame a T-pose)")
       ->check(CLI::ExistingFile);
   command->add_option("-o,--output", options->output, "session log (XDF)")->required();
   command->add_option("--truth", options->truth, "true wrist path CSV (t_ms,x,y,z)")->required();

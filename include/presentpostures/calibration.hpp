@@ -114,8 +114,8 @@ OffsetEstimate<Scalar> window_mean(const QuaternionRange& earth_q_sensor_window,
   OffsetEstimate<Scalar> estimate;
   const auto average = average_orientations(earth_q_sensor_window);
   if (!average) {
-    estimate.refusal = std::string(step) +
-                       ": the window is empty or holds a zero, NaN or infinite quaternion";
+    estimate.refusal =
+        std::string(step) + ": the window is empty or holds a zero, NaN or infinite quaternion";
     return estimate;
   }
   estimate.quality.sample_count = average->sample_count;

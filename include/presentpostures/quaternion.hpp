@@ -16,14 +16,14 @@
 #include <Eigen/Core>
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
-#include <cmath>
 #include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <iterator>
 #include <limits>
 #include <optional>
-#include <type_traits>
 #include <presentpostures/error.hpp>
+#include <type_traits>
 
 namespace presentpostures {
 
@@ -186,8 +186,8 @@ Scalar sinc(Scalar x) {
 template <class Scalar>
 Quaternion<Scalar> slerp(const Quaternion<Scalar>& a, const Quaternion<Scalar>& b_in, Scalar t) {
   const Quaternion<Scalar> b = aligned_to(b_in, a);
-  const Scalar theta = Scalar(2) * std::atan2((b.coeffs() - a.coeffs()).norm(),
-                                              (b.coeffs() + a.coeffs()).norm());
+  const Scalar theta =
+      Scalar(2) * std::atan2((b.coeffs() - a.coeffs()).norm(), (b.coeffs() + a.coeffs()).norm());
   const Scalar denominator = detail::sinc(theta);  // >= 2/pi since theta <= pi/2
   const Scalar weight_a = (Scalar(1) - t) * detail::sinc((Scalar(1) - t) * theta) / denominator;
   const Scalar weight_b = t * detail::sinc(t * theta) / denominator;
@@ -200,9 +200,9 @@ Quaternion<Scalar> slerp(const Quaternion<Scalar>& a, const Quaternion<Scalar>& 
 /// The mean of a window of orientations and how far the samples lie from it.
 template <class Scalar>
 struct OrientationAverage {
-  Quaternion<Scalar> mean;     ///< unit, w >= 0
-  Scalar max_spread_rad = 0;   ///< largest angle from a sample to the mean
-  Scalar rms_spread_rad = 0;   ///< weighted RMS angle from the samples to the mean
+  Quaternion<Scalar> mean;    ///< unit, w >= 0
+  Scalar max_spread_rad = 0;  ///< largest angle from a sample to the mean
+  Scalar rms_spread_rad = 0;  ///< weighted RMS angle from the samples to the mean
   std::size_t sample_count = 0;
 };
 

@@ -25,8 +25,8 @@ struct SvgPanel {
 };
 
 struct SvgFigureOptions {
-  double panel_width_px = 420;    ///< width of one panel
-  double margin_m = 0.08;         ///< board margin around the pattern
+  double panel_width_px = 420;  ///< width of one panel
+  double margin_m = 0.08;       ///< board margin around the pattern
   double stroke_px = 1.0;
 };
 
@@ -61,11 +61,11 @@ inline void write_svg_figure(std::ostream& out, const std::vector<std::vector<Ei
                   title_height + (high.y() - p.y()) * scale);
     return std::string(buffer);
   };
-  const auto polyline = [&](const std::vector<Eigen::Vector2d>& line, double x_offset, const std::string& colour,
-                            double stroke, bool closed) {
+  const auto polyline = [&](const std::vector<Eigen::Vector2d>& line, double x_offset,
+                            const std::string& colour, double stroke, bool closed) {
     if (line.size() < 2) return;
-    out << "<" << (closed ? "polygon" : "polyline") << " fill=\"none\" stroke=\"" << colour << "\" stroke-width=\""
-        << stroke << "\" points=\"";
+    out << "<" << (closed ? "polygon" : "polyline") << " fill=\"none\" stroke=\"" << colour
+        << "\" stroke-width=\"" << stroke << "\" points=\"";
     for (const auto& p : line)
       if (p.allFinite()) out << point(p, x_offset);
     out << "\"/>\n";
@@ -81,16 +81,22 @@ inline void write_svg_figure(std::ostream& out, const std::vector<std::vector<Ei
     std::snprintf(buffer, sizeof buffer, "%.2f", x_offset + options.panel_width_px / 2);
     std::string title;
     for (const char c : panels[i].title) {
-      if (c == '<') title += "&lt;";
-      else if (c == '>') title += "&gt;";
-      else if (c == '&') title += "&amp;";
-      else title += c;
+      if (c == '<')
+        title += "&lt;";
+      else if (c == '>')
+        title += "&gt;";
+      else if (c == '&')
+        title += "&amp;";
+      else
+        title += c;
     }
-    out << "<text x=\"" << buffer << "\" y=\"17\" text-anchor=\"middle\" font-family=\"sans-serif\" font-size=\"14\">"
-        << title << "</text>\n";
+    out << "<text x=\"" << buffer
+        << "\" y=\"17\" text-anchor=\"middle\" font-family=\"sans-serif\" font-size=\"14\">" << title
+        << "</text>\n";
     out << "<g>\n";
     for (const auto& outline : pattern) polyline(outline, x_offset, "#b0b0b0", 2.5, true);
-    for (const auto& line : panels[i].polylines) polyline(line, x_offset, panels[i].colour, options.stroke_px, false);
+    for (const auto& line : panels[i].polylines)
+      polyline(line, x_offset, panels[i].colour, options.stroke_px, false);
     out << "</g>\n";
     if (i > 0) {
       std::snprintf(buffer, sizeof buffer, "%.2f", x_offset);

@@ -31,14 +31,12 @@
 /// caller's thread, in frame order.
 
 #include <algorithm>
-#include <deque>
-#include <limits>
-#include <type_traits>
-#include <variant>
 #include <array>
 #include <cstdint>
+#include <deque>
 #include <fstream>
 #include <functional>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -54,6 +52,8 @@
 #include <presentpostures/skeleton.hpp>
 #include <queue>
 #include <string>
+#include <type_traits>
+#include <variant>
 #include <vector>
 
 namespace presentpostures::pipeline {
@@ -63,7 +63,7 @@ using Vector3 = Eigen::Vector3d;
 /// Options with their defaults.
 struct ReplayOptions {
   std::vector<Setup> setups{Setup::K, Setup::KW, Setup::KWA};
-  FusionOptions fusion;  ///< for Setup::fused
+  FusionOptions fusion;              ///< for Setup::fused
   std::optional<Nanoseconds> frame;  ///< default: the session's frame_ms, else 10 ms
   ClockModel clock_model = ClockModel::skew;
   /// Kinect positions are interpolated only between frames at most this far apart.
@@ -89,8 +89,9 @@ struct SessionEvents {
   std::vector<ShapeWindow> shape_windows;
   std::optional<Window> alignment, default_pose;
   std::optional<Quaterniond> world_q_sensor_aligned;
-  Quaterniond world_q_rest_pose = Quaterniond::Identity();  ///< turns the skeleton's rest pose for the default pose
-  std::map<std::string, OrientationSource> roles;           ///< "192.168.0.105-0" -> wrist_watch / arm_watch
+  Quaterniond world_q_rest_pose =
+      Quaterniond::Identity();                     ///< turns the skeleton's rest pose for the default pose
+  std::map<std::string, OrientationSource> roles;  ///< "192.168.0.105-0" -> wrist_watch / arm_watch
   kinect_v2::Side dominant = kinect_v2::Side::right;
   std::optional<double> frame_ms;
   std::optional<nlohmann::json> simulation_truth;
@@ -102,7 +103,8 @@ struct WatchChannel {
   std::uint32_t stream_id = 0;
   std::string identity;  ///< "source-sensor_id"
   std::optional<OrientationSource> role;
-  ClockEstimator clock{ClockOptions{std::chrono::seconds(1), wrap_period_uint32_ms(), std::chrono::seconds(2), 1000.0}};
+  ClockEstimator clock{
+      ClockOptions{std::chrono::seconds(1), wrap_period_uint32_ms(), std::chrono::seconds(2), 1000.0}};
   std::uint64_t packets = 0;
   Nanoseconds first_common{0}, last_common{0};
   OffsetEstimate<double> coordinate, bone;
@@ -138,7 +140,9 @@ struct ReplayFrame {
 
 namespace detail {
 
-inline Nanoseconds seconds_to_ns(double s) { return Nanoseconds(static_cast<std::int64_t>(std::llround(s * 1e9))); }
+inline Nanoseconds seconds_to_ns(double s) {
+  return Nanoseconds(static_cast<std::int64_t>(std::llround(s * 1e9)));
+}
 
 inline std::optional<Quaterniond> json_wxyz(const nlohmann::json& value) {
   if (!value.is_array() || value.size() != 4) return std::nullopt;
@@ -158,21 +162,24 @@ inline std::optional<BoardShapeId> shape_from_string(const std::string& text) {
 inline void read_event(SessionEvents& events, const io::SessionEvent& event, const std::string& source) {
   ++events.count;
   const auto fail = [&](const std::string& problem) {
-    throw InputError({source, std::nullopt, std::nullopt, std::nullopt},
-                     "event at " + std::to_string(static_cast<double>(event.time.count()) * 1e-9) + " s: " + problem);
+    throw InputError(
+        {source, std::nullopt, std::nullopt, std::nullopt},
+        "event at " + std::to_string(static_cast<double>(event.time.count()) * 1e-9) + " s: " + problem);
   };
   nlohmann::json json = nlohmann::json::parse(event.json, nullptr, false);
   if (json.is_discarded() || !json.is_object()) fail("not a JSON object");
   const std::string kind = json.value("event", "");
   const auto window = [&]() -> Window {
-    if (!json.contains("begin_s") || !json.contains("end_s") || !json["begin_s"].is_number() || !json["end_s"].is_number())
+    if (!json.contains("begin_s") || !json.contains("end_s") || !json["begin_s"].is_number() ||
+        !json["end_s"].is_number())
       fail("'" + kind + "' needs numbers begin_s and end_s");
     const Window w{seconds_to_ns(json["begin_s"].get<double>()), seconds_to_ns(json["end_s"].get<double>())};
     if (w.end < w.begin) fail("'" + kind + "' ends before it begins");
     return w;
   };
   if (kind == "session") {
-    if (json.contains("frame_ms") && json["frame_ms"].is_number()) events.frame_ms = json["frame_ms"].get<double>();
+    if (json.contains("frame_ms") && json["frame_ms"].is_number())
+      events.frame_ms = json["frame_ms"].get<double>();
   } else if (kind == "board") {
     BoardPlacement<double> placement;
     const auto q = json.contains("world_q_board_wxyz") ? json_wxyz(json["world_q_board_wxyz"]) : std::nullopt;
@@ -183,7 +190,8 @@ inline void read_event(SessionEvents& events, const io::SessionEvent& event, con
     events.board = placement;
     if (json.value("pattern", "") == "paper") events.pattern = paper_board_pattern<double>(0.001);
   } else if (kind == "bone_assignment") {
-    events.dominant = json.value("dominant", "right") == "left" ? kinect_v2::Side::left : kinect_v2::Side::right;
+    events.dominant =
+        json.value("dominant", "right") == "left" ? kinect_v2::Side::left : kinect_v2::Side::right;
     for (const auto& entry : json.value("assignments", nlohmann::json::array())) {
       const std::string role = entry.value("role", "");
       const std::string sensor = entry.value("sensor", "");
@@ -318,7 +326,8 @@ class Replay {
         const Nanoseconds timestamp = std::chrono::milliseconds(w->timestamp_ms);
         const PacketResult result = channel.clock.add(w->receive_time, timestamp);
         auto [it, fresh] = extent[channel.stream_id].try_emplace(result.segment, timestamp, timestamp);
-        if (!fresh) it->second = {std::min(it->second.first, timestamp), std::max(it->second.second, timestamp)};
+        if (!fresh)
+          it->second = {std::min(it->second.first, timestamp), std::max(it->second.second, timestamp)};
       } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
         if (kinect_.stream_id && *kinect_.stream_id != record.stream->stream_id) return true;
         kinect_.stream_id = record.stream->stream_id;
@@ -357,9 +366,12 @@ class Replay {
         kinect_.presenter = id;
       }
 
-    frame_ = options_.frame ? *options_.frame
-                            : Nanoseconds(static_cast<std::int64_t>(std::llround(events_.frame_ms.value_or(10.0) * 1e6)));
-    if (frame_.count() <= 0) throw InputError({path_, std::nullopt, std::nullopt, std::nullopt}, "frame time must be positive");
+    frame_ =
+        options_.frame
+            ? *options_.frame
+            : Nanoseconds(static_cast<std::int64_t>(std::llround(events_.frame_ms.value_or(10.0) * 1e6)));
+    if (frame_.count() <= 0)
+      throw InputError({path_, std::nullopt, std::nullopt, std::nullopt}, "frame time must be positive");
     grid_ = FrameGrid(Nanoseconds(0), frame_);
     std::optional<Nanoseconds> first, last;
     const auto extend = [&](Nanoseconds a, Nanoseconds b) {
@@ -369,12 +381,15 @@ class Replay {
     if (kinect_.presenter) extend(kinect_.first_common, kinect_.last_common);
     for (const auto& channel : watches_)
       if (channel.role && channel.packets > 0) extend(channel.first_common, channel.last_common);
-    if (!first) throw InputError({path_, std::nullopt, std::nullopt, std::nullopt}, "the session has no Kinect body and no assigned watch");
+    if (!first)
+      throw InputError({path_, std::nullopt, std::nullopt, std::nullopt},
+                       "the session has no Kinect body and no assigned watch");
     first_frame_ = grid_->first_at_or_after(*first);
     frame_count_ = std::max<std::int64_t>(0, grid_->last_at_or_before(*last) - first_frame_ + 1);
   }
 
-  Nanoseconds watch_common(WatchChannel& channel, ClockEstimator& replayed, const io::WatchSample& sample) const {
+  Nanoseconds watch_common(WatchChannel& channel, ClockEstimator& replayed,
+                           const io::WatchSample& sample) const {
     const Nanoseconds timestamp = std::chrono::milliseconds(sample.timestamp_ms);
     const PacketResult result = replayed.add(sample.receive_time, timestamp);
     return channel.clock.to_common(result.segment, timestamp, options_.clock_model);
@@ -387,7 +402,8 @@ class Replay {
     std::vector<std::vector<std::optional<Vector3>>> tracked;
     ClockEstimator kinect_replayed;
     const Nanoseconds calibration_end =
-        std::max(events_.alignment ? events_.alignment->end : Nanoseconds(0), events_.default_pose ? events_.default_pose->end : Nanoseconds(0)) +
+        std::max(events_.alignment ? events_.alignment->end : Nanoseconds(0),
+                 events_.default_pose ? events_.default_pose->end : Nanoseconds(0)) +
         options_.reorder_horizon + std::chrono::seconds(1);
     stream([&](const io::SessionRecord& record) {
       if (const auto* w = std::get_if<io::WatchSample>(&record.data)) {
@@ -395,22 +411,30 @@ class Replay {
         auto [it, fresh] = replayed.try_emplace(channel.stream_id, channel.clock.options());
         const Nanoseconds t = watch_common(channel, it->second, *w);
         const auto q = safe_normalized(from_wxyz<double>(w->wxyz[0], w->wxyz[1], w->wxyz[2], w->wxyz[3]));
-        if (q && events_.alignment && events_.alignment->contains(t)) windows[channel.stream_id].first.push_back(*q);
-        if (q && events_.default_pose && events_.default_pose->contains(t)) windows[channel.stream_id].second.push_back(*q);
+        if (q && events_.alignment && events_.alignment->contains(t))
+          windows[channel.stream_id].first.push_back(*q);
+        if (q && events_.default_pose && events_.default_pose->contains(t))
+          windows[channel.stream_id].second.push_back(*q);
       } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
-        if (!kinect_.presenter || k->tracking_id != *kinect_.presenter || tracked.size() >= options_.bone_length_frames)
+        if (!kinect_.presenter || k->tracking_id != *kinect_.presenter ||
+            tracked.size() >= options_.bone_length_frames)
           return true;
         std::vector<std::optional<Vector3>> frame(kinect_v2::joint_count);
         for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
           if (k->joints[j].tracking_state == 2)
-            frame[j] = Vector3(k->joints[j].position_m[0], k->joints[j].position_m[1], k->joints[j].position_m[2]);
+            frame[j] =
+                Vector3(k->joints[j].position_m[0], k->joints[j].position_m[1], k->joints[j].position_m[2]);
         tracked.push_back(std::move(frame));
       }
       if (record.stream->kind != io::SessionStreamKind::events) {
-        const Nanoseconds receive = std::visit([](const auto& d) -> Nanoseconds {
-          if constexpr (std::is_same_v<std::decay_t<decltype(d)>, io::SessionEvent>) return d.time;
-          else return d.receive_time;
-        }, record.data);
+        const Nanoseconds receive = std::visit(
+            [](const auto& d) -> Nanoseconds {
+              if constexpr (std::is_same_v<std::decay_t<decltype(d)>, io::SessionEvent>)
+                return d.time;
+              else
+                return d.receive_time;
+            },
+            record.data);
         if (receive > calibration_end && tracked.size() >= options_.bone_length_frames) return false;
       }
       return true;
@@ -422,13 +446,16 @@ class Replay {
     if (events_.world_q_sensor_aligned) calibration.world_q_sensor_aligned = *events_.world_q_sensor_aligned;
     for (auto& channel : watches_) {
       if (!channel.role) continue;
-      const std::size_t bone = kinect_v2::index(channel.role == OrientationSource::wrist_watch ? kinect_v2::wrist(events_.dominant)
-                                                                                               : kinect_v2::elbow(events_.dominant));
+      const std::size_t bone = kinect_v2::index(channel.role == OrientationSource::wrist_watch
+                                                    ? kinect_v2::wrist(events_.dominant)
+                                                    : kinect_v2::elbow(events_.dominant));
       const auto& [alignment, pose] = windows[channel.stream_id];
       channel.coordinate = estimate_coordinate_offset(alignment, calibration);
       if (!channel.coordinate) continue;
-      const Quaterniond world_q_bone_default = events_.world_q_rest_pose * skeleton_.bone(bone).world_q_bone_rest;
-      channel.bone = estimate_bone_offset(*channel.coordinate.offset, pose, world_q_bone_default, calibration);
+      const Quaterniond world_q_bone_default =
+          events_.world_q_rest_pose * skeleton_.bone(bone).world_q_bone_rest;
+      channel.bone =
+          estimate_bone_offset(*channel.coordinate.offset, pose, world_q_bone_default, calibration);
       if (channel.bone) channel.sensor = CalibratedSensord(*channel.coordinate.offset, *channel.bone.offset);
     }
   }
@@ -449,14 +476,15 @@ class Replay {
     ClockEstimator kinect_replayed(kinect_.clock.options());
     // XDF interleaves streams chunk by chunk, so only each stream is in
     // (receive) order: every channel has its own reorder buffer and horizon.
-    using OrientationQueue = std::priority_queue<detail::TimeOrdered<Quaterniond>, std::vector<detail::TimeOrdered<Quaterniond>>,
-                                                 std::greater<>>;
+    using OrientationQueue =
+        std::priority_queue<detail::TimeOrdered<Quaterniond>, std::vector<detail::TimeOrdered<Quaterniond>>,
+                            std::greater<>>;
     std::array<OrientationQueue, channel_count> orientation_queue;
     std::array<Nanoseconds, channel_count> channel_newest, channel_last;
     channel_newest.fill(Nanoseconds(std::numeric_limits<std::int64_t>::min()));
     channel_last.fill(Nanoseconds(std::numeric_limits<std::int64_t>::min()));
-    std::priority_queue<detail::TimeOrdered<detail::KinectPositions>, std::vector<detail::TimeOrdered<detail::KinectPositions>>,
-                        std::greater<>>
+    std::priority_queue<detail::TimeOrdered<detail::KinectPositions>,
+                        std::vector<detail::TimeOrdered<detail::KinectPositions>>, std::greater<>>
         position_queue;
     Nanoseconds position_newest{std::numeric_limits<std::int64_t>::min()};
     std::deque<detail::KinectPositions> positions;  // in time order, for interpolation
@@ -469,7 +497,8 @@ class Replay {
     std::vector<std::optional<FusedArm>> fused(setups);
     for (std::size_t s = 0; s < setups; ++s) {
       models.emplace_back(skeleton_, options_.setups[s], events_.dominant, options_.kinect_mode);
-      if (options_.setups[s] == Setup::fused) fused[s].emplace(models[s].skeleton(), events_.dominant, options_.fusion);
+      if (options_.setups[s] == Setup::fused)
+        fused[s].emplace(models[s].skeleton(), events_.dominant, options_.fusion);
     }
     std::vector<std::vector<Nanoseconds>> table_times(setups);
     std::vector<std::vector<Point3<double>>> table_points(setups);
@@ -496,8 +525,9 @@ class Replay {
       states.fill(kinect_v2::TrackingState::NotTracked);
       if (positions.size() >= 2 && positions[0].time <= f.time && f.time <= positions[1].time &&
           positions[1].time - positions[0].time <= options_.kinect_max_gap) {
-        const double s = static_cast<double>((f.time - positions[0].time).count()) /
-                         static_cast<double>(std::max<std::int64_t>(1, (positions[1].time - positions[0].time).count()));
+        const double s =
+            static_cast<double>((f.time - positions[0].time).count()) /
+            static_cast<double>(std::max<std::int64_t>(1, (positions[1].time - positions[0].time).count()));
         for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
           setup_frame.kinect_position[j] = (1 - s) * positions[0].position[j] + s * positions[1].position[j];
           states[j] = std::min(positions[0].state[j], positions[1].state[j]);
@@ -513,19 +543,23 @@ class Replay {
             f.status[j] == FrameStatus::valid ? std::optional<Quaterniond>(f.q[j]) : std::nullopt;
       for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
         const std::size_t c = watch_channel_index(role);
-        const std::size_t bone = kinect_v2::index(role == OrientationSource::wrist_watch ? kinect_v2::wrist(events_.dominant)
-                                                                                          : kinect_v2::elbow(events_.dominant));
-        setup_frame.orientation(role, bone) = f.status[c] == FrameStatus::valid ? std::optional<Quaterniond>(f.q[c]) : std::nullopt;
+        const std::size_t bone =
+            kinect_v2::index(role == OrientationSource::wrist_watch ? kinect_v2::wrist(events_.dominant)
+                                                                    : kinect_v2::elbow(events_.dominant));
+        setup_frame.orientation(role, bone) =
+            f.status[c] == FrameStatus::valid ? std::optional<Quaterniond>(f.q[c]) : std::nullopt;
       }
       out.index = f.index;
       out.time = f.time;
       out.wrist_state = states[wrist];
       const bool keep = events_.board && events_.pattern && in_any_window(f.time);
       for (std::size_t s = 0; s < setups; ++s) {
-        out.trace[s] = fused[s] ? fused[s]->update(f.time, setup_frame, states) : models[s].trace(setup_frame);
+        out.trace[s] =
+            fused[s] ? fused[s]->update(f.time, setup_frame, states) : models[s].trace(setup_frame);
         if (!out.trace[s].position)
-          ++missing_[s][out.trace[s].problem == TraceProblem::anchor_position_missing ? "kinect_position_missing"
-                                                                                       : "orientation_missing"];
+          ++missing_[s][out.trace[s].problem == TraceProblem::anchor_position_missing
+                            ? "kinect_position_missing"
+                            : "orientation_missing"];
         else if (keep) {
           table_times[s].push_back(f.time);
           table_points[s].push_back(*out.trace[s].position);
@@ -558,13 +592,15 @@ class Replay {
     };
     const auto release_positions = [&](Nanoseconds until) {
       while (!position_queue.empty() && position_queue.top().time < until) {
-        if (positions.empty() || position_queue.top().time > positions.back().time) positions.push_back(position_queue.top().value);
+        if (positions.empty() || position_queue.top().time > positions.back().time)
+          positions.push_back(position_queue.top().value);
         position_queue.pop();
       }
     };
     const auto pull_frames = [&] {
       // A frame is emitted once the Kinect positions around it are known too.
-      while (next_frame < end_frame && (positions.empty() ? false : positions.back().time > grid_->time(next_frame)) &&
+      while (next_frame < end_frame &&
+             (positions.empty() ? false : positions.back().time > grid_->time(next_frame)) &&
              resampler.pull(frame)) {
         emit(frame);
         ++next_frame;
@@ -628,8 +664,9 @@ class Replay {
   /// The whole body of a setup: each bone from its source, else from the
   /// Kinect; leaves (no orientation of their own) follow their parent; a
   /// bone with nothing keeps the previous frame's orientation.
-  std::optional<kinect_v2::BodyPose<double>> body_pose(const SetupModeld& model, const SetupFrame<double>& frame,
-                                                       const std::optional<kinect_v2::BodyPose<double>>& previous) const {
+  std::optional<kinect_v2::BodyPose<double>> body_pose(
+      const SetupModeld& model, const SetupFrame<double>& frame,
+      const std::optional<kinect_v2::BodyPose<double>>& previous) const {
     const std::size_t root = kinect_v2::index(kinect_v2::JointType::SpineBase);
     if (!frame.kinect_position[root] && !previous) return std::nullopt;
     kinect_v2::BodyPose<double> pose;
@@ -639,7 +676,8 @@ class Replay {
     for (const std::size_t b : skeleton_.evaluation_order()) {
       std::optional<Quaterniond> q = resolved[b];
       if (!q) q = frame.orientation(OrientationSource::kinect, b);
-      if (!q && kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(b)) && skeleton_.bone(b).parent != no_parent)
+      if (!q && kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(b)) &&
+          skeleton_.bone(b).parent != no_parent)
         q = pose.world_q_bone[skeleton_.bone(b).parent];
       if (!q && previous) q = previous->world_q_bone[b];
       if (!q) return std::nullopt;
@@ -649,13 +687,15 @@ class Replay {
     return pose;
   }
 
-  void compute_table(const std::vector<std::vector<Nanoseconds>>& times, const std::vector<std::vector<Point3<double>>>& points) {
+  void compute_table(const std::vector<std::vector<Nanoseconds>>& times,
+                     const std::vector<std::vector<Point3<double>>>& points) {
     table_.assign(options_.setups.size(), {});
     if (!events_.board || !events_.pattern) return;
     for (std::size_t s = 0; s < options_.setups.size(); ++s) {
-      const BoardMetrics<double> metrics =
-          board_metrics_by_windows(times[s], points[s], *events_.board, *events_.pattern, events_.shape_windows);
-      for (const auto& shape : metrics.shapes) table_[s].push_back({shape.shape, {shape.trace_points, shape.metrics}});
+      const BoardMetrics<double> metrics = board_metrics_by_windows(times[s], points[s], *events_.board,
+                                                                    *events_.pattern, events_.shape_windows);
+      for (const auto& shape : metrics.shapes)
+        table_[s].push_back({shape.shape, {shape.trace_points, shape.metrics}});
     }
   }
 

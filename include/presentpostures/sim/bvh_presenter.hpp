@@ -307,13 +307,7 @@ class BvhPresenter final : public Presenter {
   }
 
   BodyPose evaluate(const Vector3& root, const std::vector<Quaterniond>& world_q_bone) const {
-    const auto positions = skeleton_.joint_positions(root, world_q_bone);
-    BodyPose pose;
-    for (std::size_t b = 0; b < kinect_v2::joint_count; ++b) {
-      pose.world_q_bone[b] = world_q_bone[b];
-      pose.position[b] = positions[b];
-    }
-    return pose;
+    return detail::evaluate_pose(skeleton_, root, world_q_bone);
   }
 
   /// The vertical plane fitted to the fingertip path while writing (see

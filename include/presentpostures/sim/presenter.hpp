@@ -77,11 +77,24 @@ inline Vector2 outline_point(ShapeKind kind, double size, const Vector2& centre,
     return centre + 0.5 * size * Vector2(std::cos(angle), std::sin(angle));
   }
   const double h = 0.5 * size;
-  const std::array<Vector2, 5> corners{Vector2(-h, h), Vector2(h, h), Vector2(h, -h), Vector2(-h, -h), Vector2(-h, h)};
+  const std::array<Vector2, 5> corners{Vector2(-h, h), Vector2(h, h), Vector2(h, -h), Vector2(-h, -h),
+                                       Vector2(-h, h)};
   const double edge = std::min(3.999999, 4 * s);
   const int i = static_cast<int>(edge);
   return centre + corners[static_cast<std::size_t>(i)] +
          (edge - i) * (corners[static_cast<std::size_t>(i) + 1] - corners[static_cast<std::size_t>(i)]);
+}
+
+/// The body with these bone orientations and root: forward kinematics on `skeleton`.
+inline BodyPose evaluate_pose(const Skeleton<double>& skeleton, const Vector3& root,
+                              const std::vector<Quaterniond>& world_q_bone) {
+  const auto positions = skeleton.joint_positions(root, world_q_bone);
+  BodyPose pose;
+  for (std::size_t b = 0; b < kinect_v2::joint_count; ++b) {
+    pose.world_q_bone[b] = world_q_bone[b];
+    pose.position[b] = positions[b];
+  }
+  return pose;
 }
 
 inline double outline_length(ShapeKind kind, double size) {
@@ -113,7 +126,8 @@ class Presenter {
   /// The phase active at t (the first before the start, the last after the end).
   const Phase& phase_at(double t) const {
     const auto& all = phases();
-    const auto it = std::upper_bound(all.begin(), all.end(), t, [](double time, const Phase& p) { return time < p.begin_s; });
+    const auto it = std::upper_bound(all.begin(), all.end(), t,
+                                     [](double time, const Phase& p) { return time < p.begin_s; });
     return it == all.begin() ? all.front() : *(it - 1);
   }
   std::size_t shoulder_index() const { return kinect_v2::index(kinect_v2::shoulder(dominant())); }
@@ -123,10 +137,10 @@ class Presenter {
 
 /// Options of the scripted presenter (defaults documented per field).
 struct PresenterOptions {
-  int setting = 1;             ///< 1: facing the sensor, 2: facing the board
-  int rounds = 5;              ///< rounds of the four shapes (the paper asked for at least five)
-  double pen_speed = 0.3;      ///< m/s along the outline
-  double height_m = 1.85;      ///< body height; bone lengths scale with it
+  int setting = 1;         ///< 1: facing the sensor, 2: facing the board
+  int rounds = 5;          ///< rounds of the four shapes (the paper asked for at least five)
+  double pen_speed = 0.3;  ///< m/s along the outline
+  double height_m = 1.85;  ///< body height; bone lengths scale with it
   kinect_v2::Side dominant = kinect_v2::Side::right;
   double drawing_wobble = 0.003;  ///< m, smooth deviation of the drawn line from the pattern
 };
@@ -215,13 +229,7 @@ class ScriptedPresenter final : public Presenter {
   Quaterniond drawing_yaw() const { return options_.setting == 1 ? Quaterniond::Identity() : board_yaw(); }
 
   BodyPose evaluate(const Vector3& root, const std::vector<Quaterniond>& world_q_bone) const {
-    const auto positions = skeleton_.joint_positions(root, world_q_bone);
-    BodyPose pose;
-    for (std::size_t b = 0; b < kinect_v2::joint_count; ++b) {
-      pose.world_q_bone[b] = world_q_bone[b];
-      pose.position[b] = positions[b];
-    }
-    return pose;
+    return detail::evaluate_pose(skeleton_, root, world_q_bone);
   }
 
   std::vector<Quaterniond> torso(const Quaterniond& yaw) const {
@@ -232,7 +240,8 @@ class ScriptedPresenter final : public Presenter {
 
   /// Points bone b (and the rest of its arm below it) along `direction`,
   /// keeping the rest frame's twist, then twisting by `twist` about the bone.
-  void aim(std::vector<Quaterniond>& world_q_bone, std::size_t b, const Vector3& direction, double twist) const {
+  void aim(std::vector<Quaterniond>& world_q_bone, std::size_t b, const Vector3& direction,
+           double twist) const {
     const Quaterniond base = world_q_bone[b];
     const Quaterniond aimed = detail::swing(base * Vector3::UnitY(), direction.normalized()) * base;
     world_q_bone[b] = Quaterniond(Eigen::AngleAxisd(twist, direction.normalized())) * aimed;
@@ -241,7 +250,8 @@ class ScriptedPresenter final : public Presenter {
   void hang_arm(std::vector<Quaterniond>& world_q_bone, kinect_v2::Side side, const Quaterniond& yaw) const {
     const double outward = side == kinect_v2::Side::left ? -1 : 1;
     const Vector3 down = yaw * Vector3(0.12 * outward, -1, 0.05).normalized();
-    for (const JointType j : {kinect_v2::elbow(side), kinect_v2::wrist(side)}) aim(world_q_bone, kinect_v2::index(j), down, 0);
+    for (const JointType j : {kinect_v2::elbow(side), kinect_v2::wrist(side)})
+      aim(world_q_bone, kinect_v2::index(j), down, 0);
     finish_hand(world_q_bone, side);
   }
 
@@ -267,7 +277,8 @@ class ScriptedPresenter final : public Presenter {
     const double depth = s.size > 0.3 ? 0.30 : 0.20;
     const BodyPose rest = evaluate(Vector3::Zero(), skeleton_.rest_pose());
     const double shoulder_y = root_height_ + rest.position[shoulder_index()].y();
-    Vector3 p = placement_.world_from_board(Vector2(s.board_centre.x(), 0)) + depth * placement_.plane().unit_normal;
+    Vector3 p =
+        placement_.world_from_board(Vector2(s.board_centre.x(), 0)) + depth * placement_.plane().unit_normal;
     p.y() = shoulder_y;
     return p;
   }
@@ -326,8 +337,10 @@ class ScriptedPresenter final : public Presenter {
     const Vector2 pen = pen_point(phase, t);
     double lift = 0;
     if (phase.kind == PhaseKind::travel)
-      lift = 0.06 * std::sin(M_PI * std::clamp((t - phase.begin_s) / (phase.end_s - phase.begin_s), 0.0, 1.0));
-    const Vector3 wrist = placement_.world_from_board(pen) + (wrist_gap + lift) * placement_.plane().unit_normal;
+      lift =
+          0.06 * std::sin(M_PI * std::clamp((t - phase.begin_s) / (phase.end_s - phase.begin_s), 0.0, 1.0));
+    const Vector3 wrist =
+        placement_.world_from_board(pen) + (wrist_gap + lift) * placement_.plane().unit_normal;
 
     std::vector<Quaterniond> world_q_bone = torso(yaw);
     hang_arm(world_q_bone, other_side(options_.dominant), yaw);

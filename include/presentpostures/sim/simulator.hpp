@@ -46,8 +46,8 @@ namespace presentpostures::sim {
 
 struct KinectModel {
   double rate_hz = 30;
-  double skew_ppm = 15;             ///< Kinect clock vs host clock
-  double capture_jitter_ms = 0.5;   ///< sigma of the capture instant
+  double skew_ppm = 15;            ///< Kinect clock vs host clock
+  double capture_jitter_ms = 0.5;  ///< sigma of the capture instant
   double drop_probability = 0.01;
   double latency_ms = 45;           ///< host receive = capture + latency + exponential
   double latency_jitter_ms = 2;     ///< mean of the exponential part
@@ -55,16 +55,16 @@ struct KinectModel {
   double position_bias_m = 0.012;   ///< constant per joint, per axis (sigma)
   double arm_wander_m = 0.015;      ///< slow wander of arm joints (AR(1), per axis sigma); other joints half
   double wander_time_constant_s = 0.4;
-  double twist_noise_deg = 5;       ///< about the bone
+  double twist_noise_deg = 5;  ///< about the bone
   double forearm_twist_noise_deg = 25;
-  double torso_radius_m = 0.17;     ///< occluding cylinder around the spine
-  double glitch_rate_hz = 0.05;     ///< short Inferred blips while in full view
+  double torso_radius_m = 0.17;  ///< occluding cylinder around the spine
+  double glitch_rate_hz = 0.05;  ///< short Inferred blips while in full view
 };
 
 struct WatchModel {
   double rate_min_hz = 50, rate_max_hz = 100;
-  double skew_max_ppm = 80;          ///< |skew| drawn uniformly below this
-  double noise_deg = 0.3;            ///< white, per axis
+  double skew_max_ppm = 80;  ///< |skew| drawn uniformly below this
+  double noise_deg = 0.3;    ///< white, per axis
   double drift_max_deg_per_min = 1.5;
   double drift_walk_deg_per_sqrt_s = 0.05;
   double base_delay_ms = 8;
@@ -78,9 +78,10 @@ struct SimulationOptions {
   std::uint64_t seed = 1;
   int setting = 1;
   int rounds = 5;
-  double duration_s = 0;  ///< 0: as long as `rounds` take; otherwise rounds are added to fill it and the session is cut there
-  double frame_ms = 10;   ///< the frame time the session's settings propose for replay
-  double pen_speed = 0;   ///< m/s; 0: drawn from [0.25, 0.35] by the seed
+  double duration_s =
+      0;  ///< 0: as long as `rounds` take; otherwise rounds are added to fill it and the session is cut there
+  double frame_ms = 10;  ///< the frame time the session's settings propose for replay
+  double pen_speed = 0;  ///< m/s; 0: drawn from [0.25, 0.35] by the seed
   KinectModel kinect;
   WatchModel watch;
 };
@@ -93,7 +94,7 @@ struct WatchTruth {
   Quaterniond sensor_q_bone;          ///< bone offset (eq. 2)
   Quaterniond world_q_earth_initial;  ///< coordinate offset at t = 0, before drift
   double rate_hz = 0;
-  double skew_ppm = 0;  ///< the watch clock runs fast by this (ppm of host time)
+  double skew_ppm = 0;                    ///< the watch clock runs fast by this (ppm of host time)
   std::int64_t timestamp_at_zero_ms = 0;  ///< the watch clock at host time 0
   double drift_deg_per_min = 0;
 };
@@ -146,17 +147,21 @@ class Simulator {
       // Strapped on the bone: screen (+z) outwards at a random angle around
       // the bone, +y along it, tilted by a few degrees.
       const Quaterniond around(Eigen::AngleAxisd(watch_random.uniform(0, 2 * M_PI), Vector3::UnitY()));
-      const Quaterniond bone_q_sensor = around * detail::small_rotation(watch_random, 6 * detail::degrees_to_radians);
+      const Quaterniond bone_q_sensor =
+          around * detail::small_rotation(watch_random, 6 * detail::degrees_to_radians);
       truth.sensor_q_bone = bone_q_sensor.conjugate();
       // Earth (east-north-up, z up) vs world (y up): up to up, random heading.
-      const Quaterniond earth_q_world = Quaterniond(Eigen::AngleAxisd(watch_random.uniform(0, 2 * M_PI), Vector3::UnitZ())) *
-                                        Quaterniond(Eigen::AngleAxisd(M_PI / 2, Vector3::UnitX()));
+      const Quaterniond earth_q_world =
+          Quaterniond(Eigen::AngleAxisd(watch_random.uniform(0, 2 * M_PI), Vector3::UnitZ())) *
+          Quaterniond(Eigen::AngleAxisd(M_PI / 2, Vector3::UnitX()));
       truth.world_q_earth_initial = earth_q_world.conjugate();
       truth.rate_hz = watch_random.uniform(options.watch.rate_min_hz, options.watch.rate_max_hz);
       truth.skew_ppm = watch_random.uniform(-options.watch.skew_max_ppm, options.watch.skew_max_ppm);
       truth.timestamp_at_zero_ms = static_cast<std::int64_t>(watch_random.uniform(1e5, 5e7));
-      truth.drift_deg_per_min = watch_random.uniform(-options.watch.drift_max_deg_per_min, options.watch.drift_max_deg_per_min);
-      alignment_error_[w] = detail::small_rotation(watch_random, options.watch.alignment_error_deg * detail::degrees_to_radians);
+      truth.drift_deg_per_min =
+          watch_random.uniform(-options.watch.drift_max_deg_per_min, options.watch.drift_max_deg_per_min);
+      alignment_error_[w] = detail::small_rotation(
+          watch_random, options.watch.alignment_error_deg * detail::degrees_to_radians);
       watches_.push_back(truth);
     }
     double duration = presenter_->duration_s();
@@ -176,7 +181,8 @@ class Simulator {
 
   /// The watch's coordinate offset at time t, drift included.
   Quaterniond world_q_earth(std::size_t w, double t) const {
-    const double heading = watches_[w].drift_deg_per_min * detail::degrees_to_radians * t / 60 + drift_walk(w, t);
+    const double heading =
+        watches_[w].drift_deg_per_min * detail::degrees_to_radians * t / 60 + drift_walk(w, t);
     const Quaterniond earth_q_world = Quaterniond(Eigen::AngleAxisd(heading, Vector3::UnitZ())) *
                                       watches_[w].world_q_earth_initial.conjugate();
     return earth_q_world.conjugate();
@@ -253,7 +259,8 @@ class Simulator {
   /// Where watch w is: on the table aligned with the board, being strapped
   /// on, or on its bone.
   Quaterniond world_q_sensor_at(std::size_t w, double t, const BodyPose& pose) const {
-    const Quaterniond aligned = presenter_->board().world_q_board * paper_alignment_pose<double>() * alignment_error_[w];
+    const Quaterniond aligned =
+        presenter_->board().world_q_board * paper_alignment_pose<double>() * alignment_error_[w];
     const Quaterniond worn = pose.world_q_bone[watches_[w].bone] * watches_[w].sensor_q_bone.conjugate();
     const Phase& phase = presenter_->phase_at(t);
     if (phase.kind == PhaseKind::idle && phase.begin_s == 0) return aligned;
@@ -271,18 +278,21 @@ class Simulator {
   }
 
   double kinect_capture_time(std::int64_t frame, Random& random) const {
-    const double nominal = (static_cast<double>(frame) + 0.5) / options_.kinect.rate_hz /
-                           (1 + options_.kinect.skew_ppm * 1e-6);
+    const double nominal =
+        (static_cast<double>(frame) + 0.5) / options_.kinect.rate_hz / (1 + options_.kinect.skew_ppm * 1e-6);
     return nominal + random.normal(0, options_.kinect.capture_jitter_ms * 1e-3);
   }
 
-  void watch_sample(std::size_t w, double t, const BodyPose& pose, Random& random, Random& link,
-                    std::priority_queue<detail::Pending, std::vector<detail::Pending>, std::greater<>>& pending,
-                    std::uint64_t& sequence) {
+  void watch_sample(
+      std::size_t w, double t, const BodyPose& pose, Random& random, Random& link,
+      std::priority_queue<detail::Pending, std::vector<detail::Pending>, std::greater<>>& pending,
+      std::uint64_t& sequence) {
     const WatchTruth& truth = watches_[w];
     const Quaterniond measured =
-        earth_q_sensor(w, t, pose) * detail::small_rotation(random, options_.watch.noise_deg * detail::degrees_to_radians);
-    const double watch_ms = static_cast<double>(truth.timestamp_at_zero_ms) + t * 1e3 * (1 + truth.skew_ppm * 1e-6);
+        earth_q_sensor(w, t, pose) *
+        detail::small_rotation(random, options_.watch.noise_deg * detail::degrees_to_radians);
+    const double watch_ms =
+        static_cast<double>(truth.timestamp_at_zero_ms) + t * 1e3 * (1 + truth.skew_ppm * 1e-6);
     if (link.chance(options_.watch.loss_probability)) return;
     double delay_ms = options_.watch.base_delay_ms + link.exponential(options_.watch.delay_jitter_ms);
     if (link.chance(options_.watch.burst_probability)) delay_ms += link.uniform(30, 150);
@@ -291,7 +301,8 @@ class Simulator {
     p.sequence = sequence++;
     p.watch = static_cast<int>(w);
     p.watch_sample.receive_time = p.receive;
-    p.watch_sample.timestamp_ms = static_cast<std::uint32_t>(static_cast<std::int64_t>(std::floor(watch_ms)) & 0xFFFFFFFF);
+    p.watch_sample.timestamp_ms =
+        static_cast<std::uint32_t>(static_cast<std::int64_t>(std::floor(watch_ms)) & 0xFFFFFFFF);
     const Quaternionf q = measured.cast<float>();
     p.watch_sample.wxyz = {q.w(), q.x(), q.y(), q.z()};
     pending.push(p);
@@ -301,14 +312,15 @@ class Simulator {
 
   struct JointTrackState {
     bool inferred = false;
-    Vector3 bias = Vector3::Zero();        ///< constant tracking bias
+    Vector3 bias = Vector3::Zero();  ///< constant tracking bias
     Vector3 episode_bias = Vector3::Zero();
     Vector3 wander = Vector3::Zero();
   };
 
   void init_kinect_state(Random& random) {
     for (auto& joint : joint_state_)
-      joint.bias = Vector3(random.normal(0, options_.kinect.position_bias_m), random.normal(0, options_.kinect.position_bias_m),
+      joint.bias = Vector3(random.normal(0, options_.kinect.position_bias_m),
+                           random.normal(0, options_.kinect.position_bias_m),
                            random.normal(0, options_.kinect.position_bias_m));
   }
 
@@ -344,7 +356,8 @@ class Simulator {
       const Vector3 axis = base + s * (top - base);
       const Vector2 d(p.x() - axis.x(), p.z() - axis.z());
       const double joint_to_axis = Vector2(joint.x() - axis.x(), joint.z() - axis.z()).norm();
-      if (d.norm() < options_.kinect.torso_radius_m && joint_to_axis > options_.kinect.torso_radius_m) return true;
+      if (d.norm() < options_.kinect.torso_radius_m && joint_to_axis > options_.kinect.torso_radius_m)
+        return true;
     }
     return false;
   }
@@ -360,15 +373,17 @@ class Simulator {
     return 1 - c * c;
   }
 
-  void kinect_sample(Random& random, double t, const BodyPose& pose,
-                     std::priority_queue<detail::Pending, std::vector<detail::Pending>, std::greater<>>& pending,
-                     std::uint64_t& sequence) {
+  void kinect_sample(
+      Random& random, double t, const BodyPose& pose,
+      std::priority_queue<detail::Pending, std::vector<detail::Pending>, std::greater<>>& pending,
+      std::uint64_t& sequence) {
     const KinectModel& model = options_.kinect;
     const double dt = 1 / model.rate_hz;
     const double side = side_view(pose);
     const Vector3 dominant_shoulder = pose.position[presenter_->shoulder_index()];
     const Vector3 other_shoulder = pose.position[kinect_v2::index(
-        presenter_->dominant() == kinect_v2::Side::right ? JointType::ShoulderLeft : JointType::ShoulderRight)];
+        presenter_->dominant() == kinect_v2::Side::right ? JointType::ShoulderLeft
+                                                         : JointType::ShoulderRight)];
     const bool far_side = dominant_shoulder.norm() > other_shoulder.norm();
 
     io::KinectBodySample body;
@@ -399,14 +414,16 @@ class Simulator {
       }
       const double keep = std::exp(-dt / model.wander_time_constant_s);
       const double wander_sigma = model.arm_wander_m * (depth > 0 ? 1.0 : 0.5) * std::sqrt(1 - keep * keep);
-      state.wander = keep * state.wander +
-                     Vector3(random.normal(0, wander_sigma), random.normal(0, wander_sigma), random.normal(0, wander_sigma));
+      state.wander =
+          keep * state.wander + Vector3(random.normal(0, wander_sigma), random.normal(0, wander_sigma),
+                                        random.normal(0, wander_sigma));
       Vector3 p = pose.position[j] + state.bias + state.wander +
                   Vector3(random.normal(0, model.position_noise_m), random.normal(0, model.position_noise_m),
                           random.normal(0, model.position_noise_m));
       if (state.inferred) {
         const double jump = 0.01 + 0.012 * depth;
-        p += state.episode_bias + Vector3(random.normal(0, jump), random.normal(0, jump), random.normal(0, jump));
+        p += state.episode_bias +
+             Vector3(random.normal(0, jump), random.normal(0, jump), random.normal(0, jump));
       }
       reported[j] = p;
       body.joints[j].position_m = {p.x(), p.y(), p.z()};
@@ -425,8 +442,10 @@ class Simulator {
         const Vector3 reported_direction = (reported[j] - reported[parent]).normalized();
         q = detail::swing(q * Vector3::UnitY(), reported_direction) * q;
       }
-      const bool forearm = j == kinect_v2::index(JointType::WristLeft) || j == kinect_v2::index(JointType::WristRight);
-      const double twist_sigma = (forearm ? model.forearm_twist_noise_deg : model.twist_noise_deg) * detail::degrees_to_radians;
+      const bool forearm =
+          j == kinect_v2::index(JointType::WristLeft) || j == kinect_v2::index(JointType::WristRight);
+      const double twist_sigma =
+          (forearm ? model.forearm_twist_noise_deg : model.twist_noise_deg) * detail::degrees_to_radians;
       q = q * Quaterniond(Eigen::AngleAxisd(random.normal(0, twist_sigma), Vector3::UnitY()));
       q.normalize();
       joint.orientation_wxyz = {q.w(), q.x(), q.y(), q.z()};
@@ -471,7 +490,9 @@ class Simulator {
                   {"world_p_board", detail::xyz(presenter.board().world_p_board)}};
     if (const BoardPattern<double>* pattern = presenter.pattern()) {
       for (const auto& shape : pattern->shapes)
-        shapes.push_back({{"id", to_string(shape.id)}, {"kind", to_string(shape.kind)}, {"size_m", shape.size},
+        shapes.push_back({{"id", to_string(shape.id)},
+                          {"kind", to_string(shape.kind)},
+                          {"size_m", shape.size},
                           {"board_centre", {shape.board_centre.x(), shape.board_centre.y()}}});
       board["pattern"] = "paper";
       board["shapes"] = shapes;
@@ -490,12 +511,13 @@ class Simulator {
       const auto at = Nanoseconds(static_cast<std::int64_t>(phase.begin_s * 1e9));
       // The operator marks a window inside the pose, away from its blends.
       if (phase.kind == PhaseKind::alignment)
-        log.write_event(at, json({{"event", "alignment_pose"},
-                                  {"begin_s", phase.begin_s + 0.8},
-                                  {"end_s", phase.end_s - 0.2},
-                                  {"world_q_sensor_aligned_wxyz",
-                                   detail::wxyz(presenter.board().world_q_board * paper_alignment_pose<double>())}})
-                                .dump());
+        log.write_event(
+            at, json({{"event", "alignment_pose"},
+                      {"begin_s", phase.begin_s + 0.8},
+                      {"end_s", phase.end_s - 0.2},
+                      {"world_q_sensor_aligned_wxyz",
+                       detail::wxyz(presenter.board().world_q_board * paper_alignment_pose<double>())}})
+                    .dump());
       if (phase.kind == PhaseKind::default_pose)
         log.write_event(at, json({{"event", "default_pose"},
                                   {"begin_s", phase.begin_s + 0.9},
