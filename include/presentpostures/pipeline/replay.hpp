@@ -494,6 +494,7 @@ class Replay {
 
     const std::size_t setups = options_.setups.size();
     std::vector<SetupModeld> models;
+    models.reserve(setups);  // FusedArm keeps a reference to its model's skeleton
     std::vector<std::optional<FusedArm>> fused(setups);
     for (std::size_t s = 0; s < setups; ++s) {
       models.emplace_back(skeleton_, options_.setups[s], events_.dominant, options_.kinect_mode);
