@@ -34,23 +34,18 @@ void run(const ListenOptions& options) {
   static char buffer[1 << 20];
   std::setvbuf(stdout, buffer, _IOFBF, sizeof buffer);
   std::fputs("receive_ns,source,sensor_id,timestamp_ms,w,x,y,z\n", stdout);
-  std::optional<Nanoseconds> duration;
-  if (options.duration_s > 0) duration = Nanoseconds(static_cast<std::int64_t>(options.duration_s * 1e9));
-  std::uint32_t source = 0;
-  std::string source_text = adapters::format_ipv4(source);
+  const std::optional<Nanoseconds> duration = duration_from_seconds(options.duration_s);
+  SourceText source_text;
   Nanoseconds last_flush = presentpostures::detail::steady_now();
   run_receiver_loop(
       receiver, duration,
       [&](const adapters::ReceivedPacket& packet) {
-        if (packet.sensor.source_ipv4 != source) {
-          source = packet.sensor.source_ipv4;
-          source_text = adapters::format_ipv4(source);
-        }
         const adapters::SmartwatchPacket& wire = packet.sample.packet;
         std::fprintf(stdout, "%lld,%s,%u,%u,%.9g,%.9g,%.9g,%.9g\n",
-                     static_cast<long long>(packet.receive_time.count()), source_text.c_str(), wire.sensor_id,
-                     wire.timestamp_ms, static_cast<double>(wire.w), static_cast<double>(wire.x),
-                     static_cast<double>(wire.y), static_cast<double>(wire.z));
+                     static_cast<long long>(packet.receive_time.count()),
+                     source_text(packet.sensor.source_ipv4).c_str(), wire.sensor_id, wire.timestamp_ms,
+                     static_cast<double>(wire.w), static_cast<double>(wire.x), static_cast<double>(wire.y),
+                     static_cast<double>(wire.z));
       },
       [&](Nanoseconds now) {
         if (now - last_flush >= std::chrono::seconds(1)) {

@@ -69,24 +69,18 @@ void run(const ReceiveOptions& options) {
                                  {"receive_clock", adapters::to_string(receiver.clock())}}
                       .dump());
 
-  std::optional<Nanoseconds> duration;
-  if (options.duration_s > 0) duration = Nanoseconds(static_cast<std::int64_t>(options.duration_s * 1e9));
-  std::uint32_t source = 0;
-  std::string source_text = adapters::format_ipv4(source);
+  const std::optional<Nanoseconds> duration = duration_from_seconds(options.duration_s);
+  SourceText source_text;
   Nanoseconds last_stats = presentpostures::detail::steady_now();
   run_receiver_loop(
       receiver, duration,
       [&](const adapters::ReceivedPacket& packet) {
-        if (packet.sensor.source_ipv4 != source) {
-          source = packet.sensor.source_ipv4;
-          source_text = adapters::format_ipv4(source);
-        }
         const adapters::SmartwatchPacket& wire = packet.sample.packet;
         io::WatchSample sample;
         sample.receive_time = packet.receive_time;
         sample.timestamp_ms = wire.timestamp_ms;
         sample.wxyz = {wire.w, wire.x, wire.y, wire.z};
-        log.write_watch(source_text, wire.sensor_id, sample);
+        log.write_watch(source_text(packet.sensor.source_ipv4), wire.sensor_id, sample);
       },
       [&](Nanoseconds now) {
         if (now - last_stats >= std::chrono::seconds(1)) {

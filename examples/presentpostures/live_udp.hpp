@@ -140,4 +140,27 @@ Nanoseconds run_receiver_loop(adapters::UdpReceiver& receiver, std::optional<Nan
   return now - start;
 }
 
+/// --duration-s as a duration; nullopt (run until a signal) for 0.
+inline std::optional<Nanoseconds> duration_from_seconds(double seconds) {
+  if (!(seconds > 0)) return std::nullopt;
+  return Nanoseconds(static_cast<std::int64_t>(seconds * 1e9));
+}
+
+/// The dotted text of a packet's source address, formatted again only
+/// when the source changes (packets come in runs from one watch).
+class SourceText {
+ public:
+  const std::string& operator()(std::uint32_t source_ipv4) {
+    if (source_ipv4 != source_ || text_.empty()) {
+      source_ = source_ipv4;
+      text_ = adapters::format_ipv4(source_ipv4);
+    }
+    return text_;
+  }
+
+ private:
+  std::uint32_t source_ = 0;
+  std::string text_;
+};
+
 }  // namespace presentpostures::cli
