@@ -1,45 +1,69 @@
 #pragma once
 
-/// The fused setup (beyond the paper): per frame, the dominant arm from the
-/// Kinect where the Kinect tracks it and from the watches where it does not,
-/// with the watches' heading drift corrected from the Kinect while it can.
+/// The fused setup (beyond the paper): per frame, the dominant arm from
+/// both sensors, weighted by what the Kinect tracks, with the watches'
+/// calibration and drift corrected from the Kinect while it can.
 ///
-/// Per bone:
-/// - Upper arm (shoulder -> elbow): the Kinect orientation while shoulder
-///   and elbow are Tracked, the arm watch otherwise; the switch is a
-///   cross-fade (slerp) of FusionOptions::handover_s, so the trace never
-///   jumps. Without an arm watch it stays on the Kinect.
-/// - Forearm (elbow -> wrist): the wrist watch (the Kinect forearm is the
-///   noisier of the two even when Tracked: its twist is unobservable and its
-///   direction comes from two noisy joint positions), falling back to the
-///   Kinect only where the watch has no sample.
+/// Per bone (upper arm: shoulder -> elbow, arm watch; forearm: elbow ->
+/// wrist, wrist watch), with "tracked" meaning both joints of the bone are
+/// Tracked by the Kinect:
+/// - Output: the corrected watch orientation, cross-faded towards the
+///   Kinect orientation by FusionOptions::*_kinect_weight while tracked
+///   (over FusionOptions::handover_s, so the trace never jumps at a switch);
+///   the corrected watch alone while Inferred or NotTracked; the Kinect alone
+///   where the watch has no sample. The measured defaults give the upper arm
+///   half the Kinect (its direction comes from two noisy, biased joint
+///   positions; the watch's from a calibration) and the forearm none (its
+///   Kinect twist is unobservable).
 /// - Anchor: the Kinect shoulder, as in K W A.
 ///
-/// Drift correction: a watch's coordinate offset drifts mostly about the
-/// vertical (magnetic heading, gyro bias). While the Kinect tracks a bone,
-/// the heading error psi between the Kinect's and the watch's bone direction
-/// (projected on the horizontal plane, world +y up) is measured every
-/// frame and fed to a first-order low-pass filter,
-///   psi <- psi + (1 - exp(-dt / tau)) * wrap(psi_measured - psi),
-/// weighted by how horizontal the bone is (a vertical bone says nothing of
-/// heading). tau = FusionOptions::heading_time_constant_s (default 10 s):
-/// long against the Kinect's frame-to-frame noise, short against the drift
-/// (about a degree per minute). While the Kinect loses the bone, psi is held,
-/// so the watch continues from its corrected heading. The corrected watch
-/// orientation is Ry(psi) * world_q_bone_watch.
+/// Corrections (DriftCorrection::mounting_and_heading, the default), both
+/// learned only while tracked, both first-order low-pass filters
+///   x <- x + (1 - exp(-dt / tau)) * (x_measured - x):
+/// - heading psi: a watch's coordinate offset drifts about the vertical
+///   (magnetic heading, gyro bias). psi is the angle about world +y between
+///   the Kinect's and the watch's bone directions projected on the
+///   horizontal plane, weighted by how horizontal both are (a vertical bone
+///   says nothing of heading); tau = heading_time_constant_s (10 s: long
+///   against the Kinect's frame-to-frame noise, short against a drift of
+///   about a degree per minute).
+/// - mounting: the bone axis seen in the watch's bone frame,
+///   (Ry(psi) * world_q_bone_watch)^-1 * kinect_bone_axis, which corrects the
+///   swing part of the bone offset (eq. 2) that an imperfect default pose
+///   leaves wrong; tau = mounting_time_constant_s (30 s: the mounting is
+///   constant, so only the Kinect's noise limits it).
+/// While the Kinect loses the bone, both are held, so the watch continues
+/// from its corrected calibration. The corrected watch orientation is
+///   Ry(psi) * world_q_bone_watch * Swing(+y -> bone axis).
 ///
-/// Value type; not thread-safe; one per presenter and replay.
+/// Value types; not thread-safe; one FusedArm per presenter and replay.
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <optional>
 #include <presentpostures/setups.hpp>
 #include <presentpostures/skeleton.hpp>
+#include <presentpostures/time.hpp>
 
 namespace presentpostures {
 
+/// What the Kinect corrects of a watch-driven bone while it tracks the bone.
+enum class DriftCorrection : std::uint8_t {
+  heading,               ///< the heading only (rotation about the vertical)
+  mounting_and_heading,  ///< the heading and the bone axis in the watch's frame (mounting)
+};
+
+/// Options with their defaults (measured: README, "Fused setup").
 struct FusionOptions {
-  double heading_time_constant_s = 10.0;  ///< tau of the heading-drift low-pass filter
-  double handover_s = 0.3;                ///< cross-fade between Kinect and watch
+  double heading_time_constant_s = 10.0;   ///< tau of the heading filter
+  double mounting_time_constant_s = 30.0;  ///< tau of the bone-axis (mounting) filter
+  double handover_s = 0.3;                 ///< cross-fade between tracked and not tracked
+  DriftCorrection correction = DriftCorrection::mounting_and_heading;
+  /// Weight of the Kinect orientation against the corrected watch while the
+  /// Kinect tracks the bone (1: the Kinect alone, 0: the watch alone, steered).
+  double upper_arm_kinect_weight = 0.5;
+  double forearm_kinect_weight = 0.0;
 };
 
 /// A running heading-drift estimate of one watch-driven bone.
@@ -73,17 +97,86 @@ class HeadingCorrection {
   double heading_ = 0;
 };
 
+/// A running estimate of the bone axis in the watch's bone frame: corrects
+/// the swing part of a bone offset (eq. 2) left wrong by the default pose.
+class MountingCorrection {
+ public:
+  explicit MountingCorrection(double time_constant_s) : time_constant_s_(time_constant_s) {
+    PRESENTPOSTURES_ASSERT(time_constant_s > 0, "MountingCorrection: time constant must be positive");
+  }
+
+  /// A tracked frame dt seconds after the previous: the Kinect's bone axis
+  /// (world) and the watch's world_q_bone before this correction.
+  void update(double dt, const Eigen::Vector3d& world_axis_reference, const Quaterniond& world_q_bone) {
+    const Eigen::Vector3d measured = world_q_bone.conjugate() * world_axis_reference.normalized();
+    const double gain = 1 - std::exp(-dt / time_constant_s_);
+    bone_axis_ = (bone_axis_ + gain * (measured - bone_axis_)).normalized();
+    bone_q_corrected_ = Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitY(), bone_axis_);
+  }
+
+  Quaterniond correct(const Quaterniond& world_q_bone) const {
+    return (world_q_bone * bone_q_corrected_).normalized();
+  }
+  const Eigen::Vector3d& bone_axis() const { return bone_axis_; }
+
+ private:
+  double time_constant_s_;
+  Eigen::Vector3d bone_axis_ = Eigen::Vector3d::UnitY();
+  Quaterniond bone_q_corrected_ = Quaterniond::Identity();
+};
+
+/// One bone of the fused arm: a watch steered by the Kinect, cross-faded
+/// with the Kinect orientation while the Kinect tracks the bone.
+class FusedBone {
+ public:
+  FusedBone(const FusionOptions& options, double kinect_weight)
+      : options_(options),
+        kinect_weight_(kinect_weight),
+        heading_(options.heading_time_constant_s),
+        mounting_(options.mounting_time_constant_s) {}
+
+  /// One frame dt seconds after the previous; `tracked`: the Kinect tracks
+  /// both joints of the bone. Returns nullopt when neither source has it.
+  std::optional<Quaterniond> update(double dt, bool tracked, const std::optional<Quaterniond>& kinect,
+                                    const std::optional<Quaterniond>& watch) {
+    tracked = tracked && kinect.has_value();
+    const bool mounting = options_.correction == DriftCorrection::mounting_and_heading;
+    if (tracked && watch) {
+      heading_.update(dt, *kinect, mounting ? mounting_.correct(*watch) : *watch);
+      if (mounting) mounting_.update(dt, *kinect * Eigen::Vector3d::UnitY(), heading_.correct(*watch));
+    }
+    const double step = options_.handover_s > 0 ? dt / options_.handover_s : 1.0;
+    ramp_ = std::clamp(ramp_ + (tracked ? step : -step), 0.0, 1.0);
+    if (!watch) ramp_ = 1;
+    if (!kinect) ramp_ = 0;
+    if (!watch) return kinect;
+    const Quaterniond corrected = heading_.correct(mounting ? mounting_.correct(*watch) : *watch);
+    if (!kinect) return corrected;
+    return slerp(corrected, *kinect, ramp_ * kinect_weight_);
+  }
+
+  double kinect_weight() const { return ramp_ * kinect_weight_; }
+  double heading_rad() const { return heading_.heading_rad(); }
+  const Eigen::Vector3d& bone_axis() const { return mounting_.bone_axis(); }
+
+ private:
+  FusionOptions options_;
+  double kinect_weight_;
+  HeadingCorrection heading_;
+  MountingCorrection mounting_;
+  double ramp_ = 1;
+};
+
 /// The fused arm of one presenter, advanced frame by frame.
 class FusedArm {
  public:
   FusedArm(const Skeleton<double>& skeleton, kinect_v2::Side dominant, FusionOptions options = {})
       : skeleton_(skeleton),
-        options_(options),
         shoulder_(kinect_v2::index(kinect_v2::shoulder(dominant))),
         upper_(kinect_v2::index(kinect_v2::elbow(dominant))),
         fore_(kinect_v2::index(kinect_v2::wrist(dominant))),
-        upper_heading_(options.heading_time_constant_s),
-        fore_heading_(options.heading_time_constant_s) {}
+        upper_fusion_(options, options.upper_arm_kinect_weight),
+        fore_fusion_(options, options.forearm_kinect_weight) {}
 
   /// One frame at time t. `states` are the Kinect tracking states of every
   /// joint in this frame. Returns the fused wrist; the fused orientations of
@@ -93,21 +186,12 @@ class FusedArm {
     const double dt = last_ ? static_cast<double>((t - *last_).count()) * 1e-9 : 0.0;
     last_ = t;
     const auto tracked = [&](std::size_t j) { return states[j] == kinect_v2::TrackingState::Tracked; };
-    const auto& kinect_upper = frame.orientation(OrientationSource::kinect, upper_);
-    const auto& kinect_fore = frame.orientation(OrientationSource::kinect, fore_);
-    const auto& watch_upper = frame.orientation(OrientationSource::arm_watch, upper_);
-    const auto& watch_fore = frame.orientation(OrientationSource::wrist_watch, fore_);
-
-    const bool upper_seen = tracked(shoulder_) && tracked(upper_) && kinect_upper;
-    if (upper_seen && watch_upper) upper_heading_.update(dt, *kinect_upper, *watch_upper);
-    if (tracked(upper_) && tracked(fore_) && kinect_fore && watch_fore)
-      fore_heading_.update(dt, *kinect_fore, *watch_fore);
-
-    // Kinect weight of the upper arm: ramps towards 1 while seen, 0 while not.
-    const double step = options_.handover_s > 0 ? dt / options_.handover_s : 1.0;
-    kinect_weight_ = std::clamp(kinect_weight_ + (upper_seen ? step : -step), 0.0, 1.0);
-    if (!watch_upper) kinect_weight_ = 1;
-    if (!kinect_upper) kinect_weight_ = 0;
+    const std::optional<Quaterniond> upper = upper_fusion_.update(
+        dt, tracked(shoulder_) && tracked(upper_), frame.orientation(OrientationSource::kinect, upper_),
+        frame.orientation(OrientationSource::arm_watch, upper_));
+    const std::optional<Quaterniond> fore = fore_fusion_.update(
+        dt, tracked(upper_) && tracked(fore_), frame.orientation(OrientationSource::kinect, fore_),
+        frame.orientation(OrientationSource::wrist_watch, fore_));
 
     TracePoint<double> point;
     point.anchor = shoulder_;
@@ -115,15 +199,6 @@ class FusedArm {
       point.problem = TraceProblem::anchor_position_missing;
       return point;
     }
-    std::optional<Quaterniond> upper;
-    if (kinect_upper && watch_upper)
-      upper = slerp(upper_heading_.correct(*watch_upper), *kinect_upper, kinect_weight_);
-    else if (kinect_upper)
-      upper = kinect_upper;
-    else if (watch_upper)
-      upper = upper_heading_.correct(*watch_upper);
-    std::optional<Quaterniond> fore =
-        watch_fore ? std::optional<Quaterniond>(fore_heading_.correct(*watch_fore)) : kinect_fore;
     if (!upper || !fore) {
       point.problem = TraceProblem::orientation_missing;
       point.bone = upper ? fore_ : upper_;
@@ -140,16 +215,13 @@ class FusedArm {
   const Quaterniond& forearm() const { return forearm_; }
   std::size_t upper_arm_bone() const { return upper_; }
   std::size_t forearm_bone() const { return fore_; }
-  double wrist_watch_heading_rad() const { return fore_heading_.heading_rad(); }
-  double arm_watch_heading_rad() const { return upper_heading_.heading_rad(); }
-  double upper_arm_kinect_weight() const { return kinect_weight_; }
+  const FusedBone& upper_arm_fusion() const { return upper_fusion_; }
+  const FusedBone& forearm_fusion() const { return fore_fusion_; }
 
  private:
   const Skeleton<double>& skeleton_;
-  FusionOptions options_;
   std::size_t shoulder_, upper_, fore_;
-  HeadingCorrection upper_heading_, fore_heading_;
-  double kinect_weight_ = 1;
+  FusedBone upper_fusion_, fore_fusion_;
   std::optional<Nanoseconds> last_;
   Quaterniond upper_arm_ = Quaterniond::Identity(), forearm_ = Quaterniond::Identity();
 };

@@ -1,0 +1,115 @@
+// The fused setup's filters (fusion.hpp): what they converge to, what they
+// hold, and that a hand-over never jumps.
+
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <presentpostures/fusion.hpp>
+#include <presentpostures/sim/random.hpp>
+
+using namespace presentpostures;
+
+namespace {
+
+Quaterniond about(double angle_rad, const Eigen::Vector3d& axis) {
+  return Quaterniond(Eigen::AngleAxisd(angle_rad, axis.normalized()));
+}
+
+/// A bone swinging through many directions (for both filters to observe).
+Quaterniond moving_bone(double t) {
+  return about(0.9 * std::sin(0.7 * t), Eigen::Vector3d::UnitY()) *
+         about(1.2 + 0.5 * std::sin(0.31 * t), Eigen::Vector3d::UnitZ()) *
+         about(0.4 * std::sin(1.3 * t), Eigen::Vector3d::UnitX());
+}
+
+double axis_error_deg(const Quaterniond& a, const Quaterniond& b) {
+  const Eigen::Vector3d u = a * Eigen::Vector3d::UnitY(), v = b * Eigen::Vector3d::UnitY();
+  return std::atan2(u.cross(v).norm(), u.dot(v)) * 180 / M_PI;
+}
+
+}  // namespace
+
+TEST_CASE("heading correction converges to the watch's heading error and holds it", "[fusion]") {
+  const double heading_error = 0.2;  // rad, about world +y
+  HeadingCorrection correction(10.0);
+  const double dt = 0.01;
+  for (int k = 0; k < 10000; ++k) {  // 100 s = 10 time constants
+    const Quaterniond truth = moving_bone(k * dt);
+    correction.update(dt, truth, about(-heading_error, Eigen::Vector3d::UnitY()) * truth);
+  }
+  CHECK(correction.heading_rad() == Approx(heading_error).margin(1e-3));
+  const double held = correction.heading_rad();
+  // A vertical bone says nothing of heading: the estimate does not move.
+  correction.update(dt, Quaterniond::Identity(), about(0.5, Eigen::Vector3d::UnitY()));
+  CHECK(correction.heading_rad() == held);
+  const Quaterniond truth = moving_bone(3.0);
+  CHECK(axis_error_deg(correction.correct(about(-heading_error, Eigen::Vector3d::UnitY()) * truth), truth) <
+        0.1);
+}
+
+TEST_CASE("heading correction: first-order step response with the documented time constant", "[fusion]") {
+  // A horizontal bone (weight 1): after t = tau the filter has 1 - 1/e of the step.
+  const double tau = 4.0, dt = 0.001, step = 0.1;
+  HeadingCorrection correction(tau);
+  const Quaterniond horizontal = about(M_PI / 2, Eigen::Vector3d::UnitZ());
+  for (int k = 0; k < static_cast<int>(tau / dt); ++k)
+    correction.update(dt, horizontal, about(-step, Eigen::Vector3d::UnitY()) * horizontal);
+  CHECK(correction.heading_rad() == Approx(step * (1 - std::exp(-1.0))).epsilon(1e-3));
+}
+
+TEST_CASE("mounting correction recovers a wrong bone offset from a moving arm", "[fusion]") {
+  // The watch's bone frame is off by 8 degrees of swing (an imperfect default pose).
+  const Quaterniond bone_q_error = about(8 * M_PI / 180, Eigen::Vector3d(1, 0, 0.4));
+  MountingCorrection correction(30.0);
+  const double dt = 0.02;
+  double before = 0, after = 0;
+  for (int k = 0; k < 30000; ++k) {  // 600 s = 20 time constants
+    const Quaterniond truth = moving_bone(k * dt);
+    const Quaterniond watch = truth * bone_q_error.conjugate();
+    if (k == 0) before = axis_error_deg(watch, truth);
+    correction.update(dt, truth * Eigen::Vector3d::UnitY(), watch);
+    after = axis_error_deg(correction.correct(watch), truth);
+  }
+  CHECK(before == Approx(8.0).epsilon(1e-9));
+  CHECK(after < 0.01);
+}
+
+TEST_CASE("fused bone: sources by tracking state, hand-over without a jump", "[fusion]") {
+  FusionOptions options;
+  options.handover_s = 0.3;
+  const double weight = 0.5, dt = 1.0 / 100;
+  FusedBone bone(options, weight);
+  const Quaterniond kinect = about(0.3, Eigen::Vector3d::UnitX());
+  const Quaterniond watch = about(-0.3, Eigen::Vector3d::UnitX());
+
+  SECTION("no watch: the Kinect; no Kinect: the (corrected) watch; neither: nothing") {
+    CHECK(bone.update(dt, true, kinect, std::nullopt)->isApprox(kinect));
+    FusedBone fresh(options, weight);
+    CHECK(fresh.update(dt, false, std::nullopt, watch)->isApprox(watch));
+    CHECK_FALSE(fresh.update(dt, false, std::nullopt, std::nullopt).has_value());
+  }
+
+  SECTION("tracked, then lost, then tracked: bounded steps, the documented weights") {
+    Quaterniond previous = Quaterniond::Identity();
+    bool first = true;
+    double largest_step = 0;
+    const auto run = [&](bool tracked, int frames) {
+      for (int k = 0; k < frames; ++k) {
+        const auto q = bone.update(dt, tracked, kinect, watch);
+        REQUIRE(q);
+        if (!first) largest_step = std::max(largest_step, angular_distance(previous, *q));
+        previous = *q;
+        first = false;
+      }
+    };
+    run(true, 100);
+    // Converged corrections pull the watch onto the Kinect; weight 1/2 of the rest.
+    CHECK(bone.kinect_weight() == Approx(weight));
+    run(false, 100);
+    CHECK(bone.kinect_weight() == 0);
+    run(true, 100);
+    CHECK(bone.kinect_weight() == Approx(weight));
+    // The sources are 0.6 rad apart; a cut would step by up to 0.3 rad, the cross-fade by at most
+    // 0.6 rad * weight * dt / handover per frame.
+    CHECK(largest_step <= 0.6 * weight * dt / options.handover_s + 1e-9);
+  }
+}
