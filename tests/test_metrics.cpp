@@ -436,3 +436,115 @@ TEST_CASE("board metrics: noisy trace with moves between shapes, against a brute
   CHECK(one->shape_fit.count == trace.size());
   CHECK_FALSE(board_shape_metrics(std::vector<Eigen::Vector3d>{}, placement, pattern.shapes[0]));
 }
+
+namespace {
+/// Streams `trace` into a StreamingShapeMetrics and compares it with the batch shape_metrics.
+template <class Scalar, int Dim>
+void check_streaming(const PointSet<Scalar, Dim>& trace, const PointSet<Scalar, Dim>& truth,
+                     const StreamingShapeMetricsOptions& options = {}) {
+  StreamingShapeMetrics<Scalar, Dim> streaming(truth, options);
+  for (const auto& p : trace) streaming.add(p);
+  CHECK(streaming.trace_points() == trace.size());
+  const auto got = streaming.metrics();
+  const auto want = shape_metrics(trace, truth);
+  REQUIRE(got.has_value() == want.has_value());
+  if (!want) return;
+  const bool bucketed = trace.size() > options.exact_quantile_limit;
+  CHECK(streaming.approximate_quantiles() == bucketed);
+  const auto& f = got->shape_fit;
+  const auto& w = want->shape_fit;
+  CHECK(f.count == w.count);
+  CHECK(f.mean == w.mean);  // the same sum in the same order
+  CHECK(f.max == w.max);
+  if (bucketed) {
+    const double eps = 64 * static_cast<double>(std::numeric_limits<Scalar>::epsilon());
+    CHECK(static_cast<double>(f.std_dev) ==
+          Approx(static_cast<double>(w.std_dev)).epsilon(1e3 * eps).margin(eps));
+    // The documented bound, plus float rounding of the interpolation.
+    const auto within = [&](Scalar a, Scalar b) {
+      const double bound = options.quantile_relative_accuracy * static_cast<double>(b) * (1 + 1e-6) +
+                           options.quantile_zero_distance + eps * static_cast<double>(b);
+      return std::abs(static_cast<double>(a) - static_cast<double>(b)) <= bound;
+    };
+    CHECK(within(f.median, w.median));
+    CHECK(within(f.p95, w.p95));
+  } else {
+    CHECK(f.std_dev == w.std_dev);
+    CHECK(f.median == w.median);
+    CHECK(f.p95 == w.p95);
+  }
+  // Coverage: the same minima, summarised by the same function.
+  const auto& c = got->shape_coverage;
+  const auto& v = want->shape_coverage;
+  CHECK(c.count == v.count);
+  CHECK(c.mean == v.mean);
+  CHECK(c.std_dev == v.std_dev);
+  CHECK(c.median == v.median);
+  CHECK(c.p95 == v.p95);
+  CHECK(c.max == v.max);
+}
+}  // namespace
+
+TEMPLATE_TEST_CASE("streaming shape metrics equal the batch ones on random sets", "[metrics][streaming]",
+                   float, double) {
+  std::mt19937_64 rng(4242);
+  StreamingShapeMetricsOptions small_limit;
+  small_limit.exact_quantile_limit = 100;
+  for (const std::size_t n :
+       {std::size_t(1), std::size_t(2), std::size_t(7), std::size_t(500), std::size_t(3000)})
+    for (const std::size_t m : {std::size_t(1), std::size_t(3), std::size_t(40), std::size_t(2000)}) {
+      INFO("trace " << n << ", truth " << m);
+      const auto trace2 = random_points<TestType, 2>(rng, n);
+      const auto truth2 = random_points<TestType, 2>(rng, m);
+      check_streaming(trace2, truth2);
+      check_streaming(trace2, truth2, small_limit);
+      const auto trace3 = random_points<TestType, 3>(rng, n);
+      const auto truth3 = random_points<TestType, 3>(rng, m);
+      check_streaming(trace3, truth3, small_limit);
+      // Lattice points: many exact ties and zero distances (the zero bucket).
+      check_streaming(random_points<TestType, 2>(rng, n, 0.1), random_points<TestType, 2>(rng, m, 0.1),
+                      small_limit);
+    }
+}
+
+TEST_CASE("streaming shape metrics: empty trace or truth, and leaf sizes", "[metrics][streaming]") {
+  std::mt19937_64 rng(7);
+  const auto points = random_points<double, 2>(rng, 50);
+  StreamingShapeMetrics<double, 2> no_trace(points);
+  CHECK(!no_trace.metrics());
+  StreamingShapeMetrics<double, 2> no_truth(PointSet2d{});
+  no_truth.add(points[0]);
+  CHECK(no_truth.trace_points() == 1);
+  CHECK(!no_truth.metrics());
+  // One trace point: coverage is every truth point's distance to it.
+  check_streaming(PointSet2d{points[3]}, points);
+  for (const std::size_t leaf : {std::size_t(1), std::size_t(2), std::size_t(1000)}) {
+    StreamingShapeMetricsOptions options;
+    options.coverage_leaf_size = leaf;
+    options.exact_quantile_limit = 10;
+    check_streaming(random_points<double, 2>(rng, 300), points, options);
+  }
+}
+
+TEST_CASE("streaming shape metrics equal the batch ones on real data", "[metrics][streaming]") {
+  // The Labanotation wrist path against a 2 cm shifted copy (3-D and on the board).
+  const auto wrist = laban_wrist_right();
+  auto shifted = wrist;
+  for (auto& p : shifted) p += Eigen::Vector3d(0.02, 0, 0.01);
+  StreamingShapeMetricsOptions small_limit;
+  small_limit.exact_quantile_limit = 50;
+  check_streaming(wrist, shifted);
+  check_streaming(wrist, shifted, small_limit);
+  const auto board = board_from_world(wrist, BoardPlacement<double>());
+  check_streaming(board, paper_board_pattern<double>().shapes[0].board_points, small_limit);
+  // A noisy trace around the paper's large circle, several rounds (a replay's Table I input).
+  std::mt19937_64 rng(99);
+  std::normal_distribution<double> noise(0, 0.02);
+  const auto circle = paper_board_pattern<double>().shapes[1].board_points;
+  PointSet2d trace;
+  for (int round = 0; round < 5; ++round)
+    for (std::size_t i = 0; i < circle.size(); i += 2)
+      trace.push_back(circle[i] + Eigen::Vector2d(noise(rng), noise(rng)));
+  check_streaming(trace, circle);
+  check_streaming(trace, circle, small_limit);
+}

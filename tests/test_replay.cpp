@@ -202,6 +202,57 @@ TEST_CASE("setting 2: K W traces the board better than K (the paper's result)", 
   }
 }
 
+TEST_CASE("replay's streamed Table I equals the batch metrics of the kept trace", "[replay]") {
+  sim::SimulationOptions options;
+  options.seed = 41;
+  options.setting = 2;
+  options.duration_s = 300;  // long enough for the large shapes' fit quantiles to leave the exact mode
+  const std::string path = temp_path("table_" + std::to_string(options.seed) + ".xdf");
+  simulate(options, path);
+  pipeline::Replay r(path, {});
+  const Replayed out = replay(r);
+  const auto& events = r.events();
+  REQUIRE(events.board);
+  REQUIRE(events.pattern);
+  bool bucketed = false;
+  for (std::size_t s = 0; s < 3; ++s) {
+    std::vector<Nanoseconds> times;
+    std::vector<Eigen::Vector3d> points;
+    for (std::size_t k = 0; k < out.time.size(); ++k)
+      if (out.trace[s][k]) {
+        times.push_back(out.time[k]);
+        points.push_back(*out.trace[s][k]);
+      }
+    const auto batch =
+        board_metrics_by_windows(times, points, *events.board, *events.pattern, events.shape_windows);
+    REQUIRE(r.table()[s].size() == batch.shapes.size());
+    for (std::size_t i = 0; i < batch.shapes.size(); ++i) {
+      const auto& [shape, streamed] = r.table()[s][i];
+      const auto& want = batch.shapes[i];
+      INFO("setup " << s << " shape " << to_string(shape) << ", " << want.trace_points << " points");
+      CHECK(shape == want.shape);
+      CHECK(streamed.trace_points == want.trace_points);
+      REQUIRE(streamed.metrics.has_value() == want.metrics.has_value());
+      if (!want.metrics) continue;
+      const auto& f = streamed.metrics->shape_fit;
+      const auto& w = want.metrics->shape_fit;
+      CHECK(f.mean == w.mean);
+      CHECK(f.max == w.max);
+      CHECK(f.std_dev == Approx(w.std_dev).epsilon(1e-12));
+      const bool exact = want.trace_points <= StreamingShapeMetricsOptions{}.exact_quantile_limit;
+      bucketed |= !exact;
+      CHECK(f.median == Approx(w.median).epsilon(exact ? 0 : 1e-4));
+      CHECK(f.p95 == Approx(w.p95).epsilon(exact ? 0 : 1e-4));
+      CHECK(streamed.metrics->shape_coverage.mean == want.metrics->shape_coverage.mean);
+      CHECK(streamed.metrics->shape_coverage.std_dev == want.metrics->shape_coverage.std_dev);
+      CHECK(streamed.metrics->shape_coverage.p95 == want.metrics->shape_coverage.p95);
+      CHECK(streamed.metrics->shape_coverage.max == want.metrics->shape_coverage.max);
+    }
+  }
+  CHECK(bucketed);
+  std::filesystem::remove(path);
+}
+
 TEST_CASE("replay refuses a file that is not a session log", "[replay]") {
   const std::string path = temp_path("not_xdf.xdf");
   std::ofstream(path) << "t_ms,x\n1,2\n";

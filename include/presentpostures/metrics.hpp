@@ -33,6 +33,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
+#include <deque>
 #include <limits>
 #include <memory>
 #include <nanoflann.hpp>
@@ -291,6 +293,281 @@ std::optional<ShapeMetrics<Scalar>> shape_metrics(const PointSet<Scalar, Dim>& t
   if (trace.empty() || truth.empty()) return std::nullopt;
   return shape_metrics(trace, NearestNeighbourIndex<Scalar, Dim>(truth, options), options);
 }
+
+// ---------------------------------------------------------------------------
+// Streaming shape fit and shape coverage
+
+/// Options of StreamingShapeMetrics.
+struct StreamingShapeMetricsOptions {
+  /// Shape-fit distances are kept for an exact median and p95 up to this
+  /// many trace points; beyond it they are counted in logarithmic buckets
+  /// and the kept values are freed, so memory stops growing.
+  std::size_t exact_quantile_limit = 4096;
+  /// Bucket mode: the fit's median and p95 are within this relative error
+  /// of the exact ones (buckets (g^(i-1), g^i], g = (1 + a) / (1 - a), as in
+  /// DDSketch), or within quantile_zero_distance for smaller distances.
+  /// Must be in (0, 0.1].
+  double quantile_relative_accuracy = 1e-4;
+  /// Bucket mode: distances below this (metres) count as 0. Must be > 0.
+  double quantile_zero_distance = 1e-9;
+  /// Most truth points in one leaf of the coverage tree. Must be >= 1;
+  /// results do not depend on it.
+  std::size_t coverage_leaf_size = 16;
+};
+
+/// Shape fit and shape coverage of a trace that arrives one point at a
+/// time, against a fixed truth set, in memory that does not grow with the
+/// trace (the batch functions above keep the whole trace).
+///
+/// - Fit: each point's distance to the nearest truth point (the shared
+///   kd-tree). Count, mean (the batch shape_fit's sum, in the same order)
+///   and max are exact; std by Welford's update (the batch two-pass std up
+///   to rounding). Up to options.exact_quantile_limit points the whole fit
+///   summary is the batch one, bit for bit; beyond it median and p95 are
+///   within options.quantile_relative_accuracy.
+/// - Coverage: every truth point keeps the squared distance to its nearest
+///   trace point so far. A tree over the truth points (median splits) keeps
+///   per node the largest of its points' minima, and a new trace point
+///   skips every node whose bounding box is at least that far away, so it
+///   visits only the truth points it may be nearer to. The result is the
+///   batch shape_coverage (the same squared-distance arithmetic).
+///
+/// Memory: O(M) for M truth points plus the bucket range (at most about
+/// ln(max / quantile_zero_distance) / (2 a) counters: 400 kB for 0.01 mm to
+/// 0.3 m at a = 1e-4), independent of the trace length. Cost per add: one
+/// nearest-neighbour query plus the coverage tree's nodes near the point
+/// (the first point visits every truth point).
+///
+/// Lifetime: shares ownership of the truth index and copies the truth
+/// points for the coverage; refers to nothing of the caller's. Copyable and
+/// movable. Thread safety: add() mutates, const members only read; use one
+/// accumulator per thread. Accumulators on any threads may share one index.
+template <class Scalar, int Dim>
+class StreamingShapeMetrics {
+  static_assert(std::is_floating_point_v<Scalar>, "Scalar must be a floating-point type");
+
+ public:
+  using Index = NearestNeighbourIndex<Scalar, Dim>;
+  using Point = typename Index::Point;
+
+  /// Against the points of `truth_index`. Preconditions: truth_index not null, options valid.
+  explicit StreamingShapeMetrics(std::shared_ptr<const Index> truth_index,
+                                 const StreamingShapeMetricsOptions& options = {})
+      : truth_(std::move(truth_index)), options_(options) {
+    PRESENTPOSTURES_ASSERT(truth_ != nullptr, "StreamingShapeMetrics: null truth index");
+    initialise();
+  }
+
+  /// Against `truth`; an empty truth gives metrics() == nullopt, as the
+  /// batch functions do. Preconditions: truth finite, options valid.
+  explicit StreamingShapeMetrics(const PointSet<Scalar, Dim>& truth,
+                                 const StreamingShapeMetricsOptions& options = {},
+                                 const NearestNeighbourOptions& index_options = {})
+      : truth_(truth.empty() ? nullptr : std::make_shared<const Index>(truth, index_options)),
+        options_(options) {
+    initialise();
+  }
+
+  /// Adds one trace point. Precondition: point finite.
+  void add(const Point& point) {
+    PRESENTPOSTURES_ASSERT(point.allFinite(), "StreamingShapeMetrics::add: non-finite point");
+    ++count_;
+    if (!truth_) return;
+    add_fit(truth_->nearest(point).distance());
+    update_coverage(0, point);
+  }
+
+  std::size_t trace_points() const { return count_; }
+  /// True once the fit's median and p95 come from buckets (more than exact_quantile_limit points).
+  bool approximate_quantiles() const { return bucketed_; }
+
+  /// Both measures so far; nullopt with no trace point or an empty truth. O(M + bucket range).
+  std::optional<ShapeMetrics<Scalar>> metrics() const {
+    if (count_ == 0 || !truth_) return std::nullopt;
+    std::vector<Scalar> coverage(min_squared_.size());
+    for (std::size_t k = 0; k < order_.size(); ++k) coverage[order_[k]] = std::sqrt(min_squared_[k]);
+    return ShapeMetrics<Scalar>{fit_summary(), *summarize_distances(std::move(coverage))};
+  }
+
+ private:
+  using Acc = detail::Accumulator<Scalar>;
+
+  // A node of the coverage tree: points_[begin, end), leaf when left == 0 (the root is node 0).
+  struct Node {
+    Point low, high;
+    Scalar max_min_squared_distance;
+    std::size_t begin, end, left = 0, right = 0;
+  };
+
+  void initialise() {
+    PRESENTPOSTURES_ASSERT(options_.coverage_leaf_size >= 1, "StreamingShapeMetrics: coverage_leaf_size < 1");
+    PRESENTPOSTURES_ASSERT(
+        options_.quantile_relative_accuracy > 0 && options_.quantile_relative_accuracy <= 0.1,
+        "StreamingShapeMetrics: quantile_relative_accuracy not in (0, 0.1]");
+    PRESENTPOSTURES_ASSERT(options_.quantile_zero_distance > 0,
+                           "StreamingShapeMetrics: quantile_zero_distance <= 0");
+    const double a = options_.quantile_relative_accuracy;
+    log_gamma_ = std::log((1 + a) / (1 - a));
+    if (!truth_) return;
+    const auto& truth = truth_->points();
+    order_.resize(truth.size());
+    for (std::size_t k = 0; k < order_.size(); ++k) order_[k] = k;
+    build(0, order_.size());
+    points_.reserve(truth.size());
+    for (const std::size_t k : order_) points_.push_back(truth[k]);
+    min_squared_.assign(truth.size(), std::numeric_limits<Scalar>::infinity());
+  }
+
+  // Median split on the widest axis; order_ is permuted so each node's points are contiguous.
+  std::size_t build(std::size_t begin, std::size_t end) {
+    const auto& truth = truth_->points();
+    Node node;
+    node.begin = begin;
+    node.end = end;
+    node.max_min_squared_distance = std::numeric_limits<Scalar>::infinity();
+    node.low = node.high = truth[order_[begin]];
+    for (std::size_t k = begin + 1; k < end; ++k) {
+      node.low = node.low.cwiseMin(truth[order_[k]]);
+      node.high = node.high.cwiseMax(truth[order_[k]]);
+    }
+    const std::size_t n = nodes_.size();
+    nodes_.push_back(node);
+    if (end - begin <= options_.coverage_leaf_size) return n;
+    int axis = 0;
+    (node.high - node.low).maxCoeff(&axis);
+    const std::size_t middle = begin + (end - begin) / 2;
+    const auto first = order_.begin();
+    std::nth_element(first + static_cast<std::ptrdiff_t>(begin), first + static_cast<std::ptrdiff_t>(middle),
+                     first + static_cast<std::ptrdiff_t>(end),
+                     [&](std::size_t a, std::size_t b) { return truth[a][axis] < truth[b][axis]; });
+    const std::size_t left = build(begin, middle);
+    const std::size_t right = build(middle, end);
+    nodes_[n].left = left;
+    nodes_[n].right = right;
+    return n;
+  }
+
+  // Lowers the minima of node n's points that `p` is nearer to; returns the node's new largest minimum.
+  Scalar update_coverage(std::size_t n, const Point& p) {
+    Node& node = nodes_[n];
+    Scalar box_squared_distance = 0;
+    for (int i = 0; i < Dim; ++i) {
+      const Scalar outside = std::max({node.low[i] - p[i], p[i] - node.high[i], Scalar(0)});
+      box_squared_distance += outside * outside;
+    }
+    // Every point inside is at least that far from p, so no minimum there can drop.
+    if (box_squared_distance >= node.max_min_squared_distance) return node.max_min_squared_distance;
+    Scalar largest = 0;
+    if (node.left == 0) {
+      for (std::size_t k = node.begin; k < node.end; ++k) {
+        // As nanoflann's L2_Simple_Adaptor sums it, so the minima equal the batch coverage's.
+        Scalar squared_distance = 0;
+        for (int i = 0; i < Dim; ++i) {
+          const Scalar diff = points_[k][i] - p[i];
+          squared_distance += diff * diff;
+        }
+        min_squared_[k] = std::min(min_squared_[k], squared_distance);
+        largest = std::max(largest, min_squared_[k]);
+      }
+    } else {
+      const std::size_t left = node.left, right = node.right;
+      largest = update_coverage(left, p);
+      largest = std::max(largest, update_coverage(right, p));
+    }
+    nodes_[n].max_min_squared_distance = largest;
+    return largest;
+  }
+
+  void add_fit(Scalar distance) {
+    sum_ += distance;
+    const Acc delta = static_cast<Acc>(distance) - welford_mean_;
+    welford_mean_ += delta / static_cast<Acc>(count_);
+    welford_m2_ += delta * (static_cast<Acc>(distance) - welford_mean_);
+    max_ = std::max(max_, distance);
+    min_ = count_ == 1 ? distance : std::min(min_, distance);
+    if (bucketed_) {
+      count_in_bucket(distance);
+      return;
+    }
+    exact_.push_back(distance);
+    if (exact_.size() <= options_.exact_quantile_limit) return;
+    for (const Scalar d : exact_) count_in_bucket(d);
+    std::vector<Scalar>().swap(exact_);
+    bucketed_ = true;
+  }
+
+  void count_in_bucket(Scalar distance) {
+    if (distance < options_.quantile_zero_distance) {
+      ++zero_bucket_;
+      return;
+    }
+    const auto i = static_cast<std::int64_t>(std::ceil(std::log(static_cast<double>(distance)) / log_gamma_));
+    if (buckets_.empty()) {
+      first_bucket_ = i;
+    } else if (i < first_bucket_) {
+      buckets_.insert(buckets_.begin(), static_cast<std::size_t>(first_bucket_ - i), 0);
+      first_bucket_ = i;
+    }
+    const auto slot = static_cast<std::size_t>(i - first_bucket_);
+    if (slot >= buckets_.size()) buckets_.resize(slot + 1, 0);
+    ++buckets_[slot];
+  }
+
+  // The rank-th smallest fit distance (0-based) from the buckets, clamped to the exact min and max.
+  Acc bucket_value(std::size_t rank) const {
+    if (rank < zero_bucket_) return 0;
+    std::size_t seen = zero_bucket_;
+    for (std::size_t slot = 0; slot < buckets_.size(); ++slot) {
+      seen += static_cast<std::size_t>(buckets_[slot]);
+      if (rank < seen) {
+        const double i = static_cast<double>(first_bucket_ + static_cast<std::int64_t>(slot));
+        const double value = 2 * std::exp(i * log_gamma_) / (std::exp(log_gamma_) + 1);
+        return std::clamp(static_cast<Acc>(value), static_cast<Acc>(min_), static_cast<Acc>(max_));
+      }
+    }
+    return max_;
+  }
+
+  // Type 7 percentile (detail::percentile_type7) over the bucketed values.
+  Scalar bucket_percentile(double p) const {
+    const double h = static_cast<double>(count_ - 1) * p;
+    const auto lower = static_cast<std::size_t>(std::floor(h));
+    const double fraction = h - static_cast<double>(lower);
+    const Acc x_lower = bucket_value(lower);
+    if (lower + 1 >= count_ || fraction == 0) return static_cast<Scalar>(x_lower);
+    return static_cast<Scalar>(x_lower + static_cast<Acc>(fraction) * (bucket_value(lower + 1) - x_lower));
+  }
+
+  DistanceSummary<Scalar> fit_summary() const {
+    if (!bucketed_) return *summarize_distances(exact_);
+    DistanceSummary<Scalar> summary{};
+    summary.count = count_;
+    summary.mean = static_cast<Scalar>(sum_ / static_cast<Acc>(count_));
+    summary.std_dev = static_cast<Scalar>(std::sqrt(welford_m2_ / static_cast<Acc>(count_)));
+    summary.median = bucket_percentile(0.5);
+    summary.p95 = bucket_percentile(0.95);
+    summary.max = max_;
+    return summary;
+  }
+
+  std::shared_ptr<const Index> truth_;
+  StreamingShapeMetricsOptions options_;
+  std::size_t count_ = 0;
+  // Fit.
+  Acc sum_ = 0, welford_mean_ = 0, welford_m2_ = 0;
+  Scalar max_ = 0, min_ = 0;
+  std::vector<Scalar> exact_;
+  bool bucketed_ = false;
+  double log_gamma_ = 0;
+  std::size_t zero_bucket_ = 0;
+  std::int64_t first_bucket_ = 0;
+  std::deque<std::uint64_t> buckets_;  // counts of buckets first_bucket_, first_bucket_ + 1, ...
+  // Coverage: truth points in tree order, order_[k] their index in the truth set.
+  PointSet<Scalar, Dim> points_;
+  std::vector<std::size_t> order_;
+  std::vector<Scalar> min_squared_;
+  std::vector<Node> nodes_;
+};
 
 // ---------------------------------------------------------------------------
 // Board level: Table I per shape from a 3-D wrist trace

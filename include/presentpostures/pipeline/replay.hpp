@@ -22,10 +22,11 @@
 /// axes in the paper's pose), the default pose is the Kinect skeleton's
 /// rest pose turned by the default-pose event's rotation (facing the board).
 ///
-/// Table I: per setup, trace points inside the session's shape windows are
-/// kept (board coordinates, 16 bytes each) and measured at the end with
-/// metrics.hpp; this is the one part of memory that grows with the session
-/// (about 5 MB per setup and hour at 10 ms frames).
+/// Table I: per setup and shape, the trace points inside the shape's
+/// windows go, in board coordinates, into a StreamingShapeMetrics
+/// (metrics.hpp) as the frames pass, so no trace is kept: the fit's median
+/// and p95 are exact up to 4096 points per shape and within 1e-4 (relative)
+/// beyond; everything else is the batch board_metrics_by_windows' result.
 ///
 /// Not thread-safe; one Replay per thread. The sink callbacks run on the
 /// caller's thread, in frame order.
@@ -501,8 +502,24 @@ class Replay {
       if (options_.setups[s] == Setup::fused)
         fused[s].emplace(models[s].skeleton(), events_.dominant, options_.fusion);
     }
-    std::vector<std::vector<Nanoseconds>> table_times(setups);
-    std::vector<std::vector<Point3<double>>> table_points(setups);
+    const bool table = events_.board && events_.pattern;
+    std::vector<std::vector<StreamingShapeMetrics<double, 2>>> table_accumulators(setups);
+    std::vector<std::size_t> window_shape;  // per shape window: its shape's index in the pattern
+    std::vector<bool> in_shape;             // per pattern shape: the frame lies in one of its windows
+    if (table) {
+      const auto& shapes = events_.pattern->shapes;
+      for (const auto& shape : shapes) {
+        const auto truth = std::make_shared<const NearestNeighbourIndex<double, 2>>(shape.board_points);
+        for (auto& accumulators : table_accumulators) accumulators.emplace_back(truth);
+      }
+      for (const auto& w : events_.shape_windows) {
+        const auto it =
+            std::find_if(shapes.begin(), shapes.end(), [&](const auto& s) { return s.id == w.shape; });
+        PRESENTPOSTURES_ASSERT(it != shapes.end(), "Replay: shape window not in the pattern");
+        window_shape.push_back(static_cast<std::size_t>(it - shapes.begin()));
+      }
+      in_shape.resize(shapes.size());
+    }
     missing_.assign(setups, {});
     std::vector<std::optional<kinect_v2::BodyPose<double>>> last_body(setups);
     ReplayFrame out;
@@ -513,10 +530,16 @@ class Replay {
     const std::size_t wrist = kinect_v2::index(kinect_v2::wrist(events_.dominant));
     std::array<kinect_v2::TrackingState, kinect_v2::joint_count> states{};
 
-    const auto in_any_window = [&](Nanoseconds t) {
-      for (const auto& w : events_.shape_windows)
-        if (t >= w.begin && t < w.end) return true;
-      return false;
+    // As board_metrics_by_windows: a point counts once for each shape with a window [begin, end) around it.
+    const auto find_shapes = [&](Nanoseconds t) {
+      bool any = false;
+      std::fill(in_shape.begin(), in_shape.end(), false);
+      for (std::size_t w = 0; w < events_.shape_windows.size(); ++w)
+        if (t >= events_.shape_windows[w].begin && t < events_.shape_windows[w].end) {
+          in_shape[window_shape[w]] = true;
+          any = true;
+        }
+      return any;
     };
 
     const auto emit = [&](const Frame<double>& f) {
@@ -553,7 +576,7 @@ class Replay {
       out.index = f.index;
       out.time = f.time;
       out.wrist_state = states[wrist];
-      const bool keep = events_.board && events_.pattern && in_any_window(f.time);
+      const bool keep = table && find_shapes(f.time);
       for (std::size_t s = 0; s < setups; ++s) {
         out.trace[s] =
             fused[s] ? fused[s]->update(f.time, setup_frame, states) : models[s].trace(setup_frame);
@@ -562,8 +585,9 @@ class Replay {
                             ? "kinect_position_missing"
                             : "orientation_missing"];
         else if (keep) {
-          table_times[s].push_back(f.time);
-          table_points[s].push_back(*out.trace[s].position);
+          const Point2<double> board_point = events_.board->board_from_world(*out.trace[s].position);
+          for (std::size_t shape = 0; shape < in_shape.size(); ++shape)
+            if (in_shape[shape]) table_accumulators[s][shape].add(board_point);
         }
         out.body[s] = body_pose(models[s], setup_frame, last_body[s]);
         if (fused[s] && out.body[s] && out.trace[s].position) {
@@ -659,7 +683,12 @@ class Replay {
       frame.status.assign(channel_count, FrameStatus::after_last);
       emit(frame);
     }
-    compute_table(table_times, table_points);
+    table_.assign(setups, {});
+    for (std::size_t s = 0; s < setups; ++s)
+      for (std::size_t shape = 0; shape < table_accumulators[s].size(); ++shape)
+        table_[s].push_back(
+            {events_.pattern->shapes[shape].id,
+             {table_accumulators[s][shape].trace_points(), table_accumulators[s][shape].metrics()}});
   }
 
   /// The whole body of a setup: each bone from its source, else from the
@@ -686,18 +715,6 @@ class Replay {
       pose.derived[b] = !resolved[b].has_value();
     }
     return pose;
-  }
-
-  void compute_table(const std::vector<std::vector<Nanoseconds>>& times,
-                     const std::vector<std::vector<Point3<double>>>& points) {
-    table_.assign(options_.setups.size(), {});
-    if (!events_.board || !events_.pattern) return;
-    for (std::size_t s = 0; s < options_.setups.size(); ++s) {
-      const BoardMetrics<double> metrics = board_metrics_by_windows(times[s], points[s], *events_.board,
-                                                                    *events_.pattern, events_.shape_windows);
-      for (const auto& shape : metrics.shapes)
-        table_[s].push_back({shape.shape, {shape.trace_points, shape.metrics}});
-    }
   }
 
   std::string path_;
