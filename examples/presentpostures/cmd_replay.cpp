@@ -1,10 +1,14 @@
-// presentpostures replay SESSION.xdf [--setup K|KW|KWA|fused|all] [--frame-ms 10] --out DIR
+// presentpostures replay SESSION.xdf [--setup K|KW|KWA|fused|all] [--frame-ms 10]
+//                        [--calibration auto|poses] --out DIR
 //
 // Replays a session log (pipeline/replay.hpp) and writes, per setup,
 // DIR/trace_<setup>.csv (t_ms,x,y,z: world frame, metres; nan where the
 // frame has no trace point) and DIR/motion_<setup>.bvh, plus DIR/report.json
 // and DIR/traces.svg. With a board pattern in the session, Table I goes to
-// stdout and into report.json.
+// stdout and into report.json. A session without a Kinect body (a log of
+// `presentpostures receive`) gives DIR/orientation_<sensor>.csv per watch
+// instead (t_ms,w,x,y,z: the watch's own earth_q_sensor on the frame grid,
+// nan outside its samples) and report.json, no traces and no Table I.
 
 #include <unistd.h>
 
@@ -30,6 +34,7 @@ struct ReplayCommandOptions {
   std::string input;
   std::string setup = "all";
   double frame_ms = 0;
+  std::string calibration;
   std::string out;
 };
 
@@ -40,6 +45,24 @@ nlohmann::json offset_json(const OffsetEstimate<double>& estimate) {
                       {"max_spread_deg", estimate.quality.max_spread_deg},
                       {"rms_spread_deg", estimate.quality.rms_spread_deg}};
   if (estimate.offset) j["wxyz"] = wxyz(*estimate.offset);
+  if (!estimate.refusal.empty()) j["refusal"] = estimate.refusal;
+  return j;
+}
+
+nlohmann::json auto_calibration_json(const AutoCalibrationEstimate<double>& estimate) {
+  const auto& q = estimate.quality;
+  nlohmann::json j = {{"samples", q.sample_count},
+                      {"used", q.used_count},
+                      {"outliers", q.outlier_count},
+                      {"motion_deg", detail::degrees(q.motion_rad)},
+                      {"axis_spread", q.axis_spread},
+                      {"residual_rms_deg_before_refinement", detail::degrees(q.initial.rms_rad)},
+                      {"residual_rms_deg", detail::degrees(q.residual.rms_rad)},
+                      {"residual_max_deg", detail::degrees(q.residual.max_rad)}};
+  if (estimate.sensor) {
+    j["coordinate_offset_wxyz"] = wxyz(estimate.sensor->world_q_earth());
+    j["bone_offset_wxyz"] = wxyz(estimate.sensor->sensor_q_bone());
+  }
   if (!estimate.refusal.empty()) j["refusal"] = estimate.refusal;
   return j;
 }
@@ -72,11 +95,12 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
       nlohmann::json check = {{"sensor", watch.identity}};
       const auto true_bone = pipeline::detail::json_wxyz(entry["sensor_q_bone_wxyz"]);
       const auto true_coordinate = pipeline::detail::json_wxyz(entry["world_q_earth_at_zero_wxyz"]);
-      if (watch.bone.offset && true_bone)
-        check["bone_offset_error_deg"] = detail::degrees(angular_distance(*watch.bone.offset, *true_bone));
-      if (watch.coordinate.offset && true_coordinate)
+      if (watch.sensor && true_bone)
+        check["bone_offset_error_deg"] =
+            detail::degrees(angular_distance(watch.sensor->sensor_q_bone(), *true_bone));
+      if (watch.sensor && true_coordinate)
         check["coordinate_offset_error_deg"] =
-            detail::degrees(angular_distance(*watch.coordinate.offset, *true_coordinate));
+            detail::degrees(angular_distance(watch.sensor->world_q_earth(), *true_coordinate));
       if (watch.clock.segment_count() > 0) {
         const ClockSegment seg = watch.clock.segment(0);
         const double true_skew = entry.value("skew_ppm", 0.0);
@@ -98,6 +122,51 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
   return out;
 }
 
+/// A session without a Kinect body: each watch's own orientation on the grid, and the clocks.
+void write_watch_only(pipeline::Replay& replay, const ReplayCommandOptions& options) {
+  std::vector<std::unique_ptr<std::ofstream>> files;
+  for (const auto& watch : replay.watches()) {
+    files.push_back(std::make_unique<std::ofstream>(options.out + "/orientation_" + watch.identity + ".csv"));
+    *files.back() << "t_ms,w,x,y,z\n";
+  }
+  char line[160];
+  replay.run([&](const pipeline::ReplayFrame& frame) {
+    const std::string t = io::format_decimal_ms(frame.time);
+    for (std::size_t w = 0; w < files.size(); ++w) {
+      const auto& q = frame.watch_orientation[w];
+      if (q)
+        std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g,%.17g\n", q->w(), q->x(), q->y(), q->z());
+      else
+        std::snprintf(line, sizeof line, ",nan,nan,nan,nan\n");
+      *files[w] << t << line;
+    }
+  });
+  for (auto& file : files) {
+    file->close();
+    if (!*file) throw std::runtime_error("writing the outputs in " + options.out + " failed");
+  }
+  nlohmann::json watches = nlohmann::json::array();
+  for (const auto& watch : replay.watches())
+    watches.push_back({{"sensor", watch.identity},
+                       {"packets", watch.packets},
+                       {"clock", clock_json(watch.clock)},
+                       {"orientation_file", "orientation_" + watch.identity + ".csv"}});
+  const nlohmann::json report = {
+      {"input", options.input},
+      {"watch_only", true},
+      {"frame_ms", to_milliseconds(replay.frame())},
+      {"frames", replay.frame_count()},
+      {"first_frame_ms", to_milliseconds(replay.grid().time(replay.first_frame()))},
+      {"log_truncated", replay.io_truncated()},
+      {"late_or_invalid_samples", replay.late_samples()},
+      {"units", {{"time", "ms"}, {"quaternion", "w,x,y,z"}}},
+      {"orientation", "earth_q_sensor as the watch reports it (uncalibrated)"},
+      {"watches", watches}};
+  std::ofstream(options.out + "/report.json") << report.dump(2) << '\n';
+  std::printf("watch-only session: %zu watches, %lld frames; orientation_<sensor>.csv in %s\n",
+              replay.watches().size(), static_cast<long long>(replay.frame_count()), options.out.c_str());
+}
+
 void run(const ReplayCommandOptions& options) {
   pipeline::ReplayOptions replay_options;
   replay_options.setups = {Setup::K, Setup::KW, Setup::KWA, Setup::fused};
@@ -110,10 +179,16 @@ void run(const ReplayCommandOptions& options) {
   }
   if (options.frame_ms > 0)
     replay_options.frame = Nanoseconds(static_cast<std::int64_t>(std::llround(options.frame_ms * 1e6)));
+  if (options.calibration == "auto") replay_options.calibration_mode = pipeline::CalibrationMode::automatic;
+  if (options.calibration == "poses") replay_options.calibration_mode = pipeline::CalibrationMode::poses;
   std::filesystem::create_directories(options.out);
 
   pipeline::Replay replay(options.input, replay_options);
   replay.prepare();
+  if (replay.watch_only()) {
+    write_watch_only(replay, options);
+    return;
+  }
   const auto& setups = replay_options.setups;
   const auto frame_count = static_cast<std::size_t>(replay.frame_count());
 
@@ -198,8 +273,10 @@ void run(const ReplayCommandOptions& options) {
     nlohmann::json j = {
         {"sensor", watch.identity}, {"packets", watch.packets}, {"clock", clock_json(watch.clock)}};
     if (watch.role) j["role"] = to_string(*watch.role);
-    if (watch.role) j["coordinate_offset"] = offset_json(watch.coordinate);
-    if (watch.role) j["bone_offset"] = offset_json(watch.bone);
+    if (watch.role && !watch.automatic) j["coordinate_offset"] = offset_json(watch.coordinate);
+    if (watch.role && !watch.automatic) j["bone_offset"] = offset_json(watch.bone);
+    if (watch.automatic) j["auto_calibration"] = auto_calibration_json(*watch.automatic);
+    if (watch.role) j["calibration"] = !watch.sensor ? "none" : watch.automatic ? "auto" : "poses";
     watches.push_back(j);
   }
   report["watches"] = watches;
@@ -264,6 +341,11 @@ void register_replay(CLI::App& app) {
       ->capture_default_str();
   command->add_option("--frame-ms", options->frame_ms, "frame time (default: the session's, else 10)")
       ->check(CLI::PositiveNumber);
+  command
+      ->add_option("--calibration", options->calibration,
+                   "watch calibration: poses (alignment and default pose) or auto (from motion against the "
+                   "Kinect); default: poses where the session has both, else auto")
+      ->check(CLI::IsMember({"auto", "poses"}));
   command->add_option("--out", options->out, "output directory")->required();
   command->callback([options] { run(*options); });
 }

@@ -66,6 +66,12 @@ presentpostures_add_cli_test(cli_replay_not_xdf "replay|${data}/trace_2d.csv|--o
   EXPECT_RC=2 "EXPECT_STDERR=trace_2d.csv \\(byte 0\\): not an XDF file" "EXPECT_STDOUT=^$")
 presentpostures_add_cli_test(cli_replay_bad_setup "replay|${bundled}|--setup|KX|--out|${CMAKE_CURRENT_BINARY_DIR}/replay_bad"
   EXPECT_RC=2 "EXPECT_STDERR=--setup")
+presentpostures_add_cli_test(cli_replay_auto_calibration
+  "replay|${bundled}|--setup|KWA|--calibration|auto|--out|${CMAKE_CURRENT_BINARY_DIR}/replay_auto"
+  "EXPECT_STDOUT=Table I.*KWA +rectangle.*KWA +circle")
+presentpostures_add_cli_test(cli_replay_bad_calibration
+  "replay|${bundled}|--calibration|guess|--out|${CMAKE_CURRENT_BINARY_DIR}/replay_bad"
+  EXPECT_RC=2 "EXPECT_STDERR=--calibration")
 presentpostures_add_cli_test(cli_simulate_bad_setting "simulate|--seed|1|--setting|3|-o|x.xdf|--truth|x.csv"
   EXPECT_RC=2 "EXPECT_STDERR=--setting")
 presentpostures_add_cli_test(cli_simulate_short "simulate|--seed|3|--duration-s|5|-o|${CMAKE_CURRENT_BINARY_DIR}/short.xdf|--truth|${CMAKE_CURRENT_BINARY_DIR}/short.csv")

@@ -42,6 +42,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <presentpostures/adapters/kinect_v2.hpp>
+#include <presentpostures/auto_calibration.hpp>
 #include <presentpostures/calibration.hpp>
 #include <presentpostures/clock.hpp>
 #include <presentpostures/fusion.hpp>
@@ -61,6 +62,20 @@ namespace presentpostures::pipeline {
 
 using Vector3 = Eigen::Vector3d;
 
+/// How the watches are calibrated (`presentpostures replay --calibration`).
+enum class CalibrationMode : std::uint8_t {
+  poses_if_present,  ///< poses where the session has both pose windows, else automatic (default)
+  poses,             ///< the paper's: eqs. 1-2 from the alignment and default-pose windows
+  automatic,         ///< auto_calibration.hpp against the Kinect bone, from motion (no poses)
+};
+
+inline AutoCalibrationOptionsd kinect_auto_calibration_options() {
+  AutoCalibrationOptionsd options;
+  options.reference_axis = Eigen::Vector3d::UnitY();  // a Kinect bone's twist is noise
+  options.outlier_threshold_rad = 0.35;               // Kinect frames Tracked in name only
+  return options;
+}
+
 /// Options with their defaults.
 struct ReplayOptions {
   std::vector<Setup> setups{Setup::K, Setup::KW, Setup::KWA};
@@ -76,6 +91,13 @@ struct ReplayOptions {
   Nanoseconds reorder_horizon = std::chrono::milliseconds(500);
   std::size_t bone_length_frames = 3000;  ///< tracked presenter frames used for bone lengths
   CalibrationOptionsd calibration;
+  CalibrationMode calibration_mode = CalibrationMode::poses_if_present;
+  /// Automatic calibration pairs each watch with the presenter's Kinect bone
+  /// (both joints Tracked) in this first part of the session...
+  Nanoseconds auto_calibration_window = std::chrono::seconds(120);
+  /// ...using at most this many pairs, evenly spaced.
+  std::size_t auto_calibration_pairs = 600;
+  AutoCalibrationOptionsd auto_calibration = kinect_auto_calibration_options();
 };
 
 struct Window {
@@ -108,8 +130,9 @@ struct WatchChannel {
       ClockOptions{std::chrono::seconds(1), wrap_period_uint32_ms(), std::chrono::seconds(2), 1000.0}};
   std::uint64_t packets = 0;
   Nanoseconds first_common{0}, last_common{0};
-  OffsetEstimate<double> coordinate, bone;
-  std::optional<CalibratedSensord> sensor;
+  OffsetEstimate<double> coordinate, bone;                   ///< calibration from the poses
+  std::optional<AutoCalibrationEstimate<double>> automatic;  ///< calibration from motion, when tried
+  std::optional<CalibratedSensord> sensor;                   ///< the calibration in use
 };
 
 struct KinectChannel {
@@ -137,6 +160,9 @@ struct ReplayFrame {
   std::vector<std::optional<kinect_v2::BodyPose<double>>> body;
   /// Kinect tracking state of the dominant wrist at this frame (the worse of the bracketing frames).
   kinect_v2::TrackingState wrist_state = kinect_v2::TrackingState::NotTracked;
+  /// Watch-only sessions (Replay::watch_only()): per watch (Replay::watches() order)
+  /// its own orientation earth_q_sensor, resampled; nullopt outside its samples.
+  std::vector<std::optional<Quaterniond>> watch_orientation;
 };
 
 namespace detail {
@@ -286,6 +312,8 @@ class Replay {
   std::int64_t first_frame() const { return first_frame_; }
   std::int64_t frame_count() const { return frame_count_; }
   bool io_truncated() const { return truncated_; }
+  /// No Kinect body: frames carry the watches' own orientations, no traces.
+  bool watch_only() const { return !kinect_.presenter; }
   std::uint64_t late_samples() const { return late_samples_; }
 
   /// Table I after run(): table()[setup index][shape] for the pattern's shapes.
@@ -381,10 +409,11 @@ class Replay {
     };
     if (kinect_.presenter) extend(kinect_.first_common, kinect_.last_common);
     for (const auto& channel : watches_)
-      if (channel.role && channel.packets > 0) extend(channel.first_common, channel.last_common);
+      if ((channel.role || watch_only()) && channel.packets > 0)
+        extend(channel.first_common, channel.last_common);
     if (!first)
       throw InputError({path_, std::nullopt, std::nullopt, std::nullopt},
-                       "the session has no Kinect body and no assigned watch");
+                       "the session has no Kinect body and no watch samples");
     first_frame_ = grid_->first_at_or_after(*first);
     frame_count_ = std::max<std::int64_t>(0, grid_->last_at_or_before(*last) - first_frame_ + 1);
   }
@@ -396,15 +425,37 @@ class Replay {
     return channel.clock.to_common(result.segment, timestamp, options_.clock_model);
   }
 
+  /// The Kinect bone a watch role drives: the forearm (joint Wrist*) or the upper arm (Elbow*).
+  std::size_t watch_bone(OrientationSource role) const {
+    return kinect_v2::index(role == OrientationSource::wrist_watch ? kinect_v2::wrist(events_.dominant)
+                                                                   : kinect_v2::elbow(events_.dominant));
+  }
+
+  bool use_poses() const {
+    switch (options_.calibration_mode) {
+      case CalibrationMode::poses: return true;
+      case CalibrationMode::automatic: return false;
+      case CalibrationMode::poses_if_present: return events_.alignment && events_.default_pose;
+    }
+    return true;
+  }
+
   void calibrate() {
     skeleton_ = kinect_v2::skeleton<double>();
     std::map<std::uint32_t, ClockEstimator> replayed;
     std::map<std::uint32_t, std::pair<std::vector<Quaterniond>, std::vector<Quaterniond>>> windows;
     std::vector<std::vector<std::optional<Vector3>>> tracked;
-    ClockEstimator kinect_replayed;
+    ClockEstimator kinect_replayed(kinect_.clock.options());
+    // Automatic calibration: watch samples and tracked Kinect bones in the window, by common time.
+    const bool automatic = !use_poses() && kinect_.presenter;
+    const Nanoseconds auto_begin = grid_->time(first_frame_);
+    const Nanoseconds auto_end = auto_begin + options_.auto_calibration_window;
+    std::map<std::uint32_t, std::vector<std::pair<Nanoseconds, Quaterniond>>> auto_watch;
+    std::map<std::size_t, std::vector<std::pair<Nanoseconds, Quaterniond>>> auto_kinect;
     const Nanoseconds calibration_end =
-        std::max(events_.alignment ? events_.alignment->end : Nanoseconds(0),
-                 events_.default_pose ? events_.default_pose->end : Nanoseconds(0)) +
+        (automatic ? auto_end
+                   : std::max(events_.alignment ? events_.alignment->end : Nanoseconds(0),
+                              events_.default_pose ? events_.default_pose->end : Nanoseconds(0))) +
         options_.reorder_horizon + std::chrono::seconds(1);
     stream([&](const io::SessionRecord& record) {
       if (const auto* w = std::get_if<io::WatchSample>(&record.data)) {
@@ -416,10 +467,25 @@ class Replay {
           windows[channel.stream_id].first.push_back(*q);
         if (q && events_.default_pose && events_.default_pose->contains(t))
           windows[channel.stream_id].second.push_back(*q);
+        if (q && automatic && channel.role && t >= auto_begin && t <= auto_end)
+          auto_watch[channel.stream_id].emplace_back(t, *q);
       } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
-        if (!kinect_.presenter || k->tracking_id != *kinect_.presenter ||
-            tracked.size() >= options_.bone_length_frames)
-          return true;
+        if (!kinect_.presenter || k->tracking_id != *kinect_.presenter) return true;
+        const Nanoseconds ticks = from_kinect_ticks(k->relative_time_ticks);
+        const PacketResult result = kinect_replayed.add(k->receive_time, ticks);
+        const Nanoseconds t = kinect_.clock.to_common(result.segment, ticks, options_.clock_model);
+        if (automatic && t >= auto_begin && t <= auto_end)
+          for (const OrientationSource role :
+               {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
+            const std::size_t bone = watch_bone(role);
+            const auto& joint = k->joints[bone];
+            if (joint.tracking_state != 2 || k->joints[kinect_v2::parents[bone]].tracking_state != 2)
+              continue;
+            const auto q = safe_normalized(from_wxyz(joint.orientation_wxyz[0], joint.orientation_wxyz[1],
+                                                     joint.orientation_wxyz[2], joint.orientation_wxyz[3]));
+            if (q) auto_kinect[bone].emplace_back(t, *q);
+          }
+        if (tracked.size() >= options_.bone_length_frames) return true;
         std::vector<std::optional<Vector3>> frame(kinect_v2::joint_count);
         for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
           if (k->joints[j].tracking_state == 2)
@@ -447,9 +513,12 @@ class Replay {
     if (events_.world_q_sensor_aligned) calibration.world_q_sensor_aligned = *events_.world_q_sensor_aligned;
     for (auto& channel : watches_) {
       if (!channel.role) continue;
-      const std::size_t bone = kinect_v2::index(channel.role == OrientationSource::wrist_watch
-                                                    ? kinect_v2::wrist(events_.dominant)
-                                                    : kinect_v2::elbow(events_.dominant));
+      const std::size_t bone = watch_bone(*channel.role);
+      if (!use_poses()) {
+        channel.automatic = auto_calibrate_watch(auto_watch[channel.stream_id], auto_kinect[bone]);
+        if (channel.automatic->sensor) channel.sensor = channel.automatic->sensor;
+        continue;
+      }
       const auto& [alignment, pose] = windows[channel.stream_id];
       channel.coordinate = estimate_coordinate_offset(alignment, calibration);
       if (!channel.coordinate) continue;
@@ -461,17 +530,58 @@ class Replay {
     }
   }
 
+  /// Pairs each tracked Kinect bone sample with the watch slerped to its
+  /// time (bracketing samples at most 50 ms apart) and solves eq. 1 for both
+  /// offsets (auto_calibration.hpp).
+  AutoCalibrationEstimate<double> auto_calibrate_watch(
+      std::vector<std::pair<Nanoseconds, Quaterniond>>& watch,
+      const std::vector<std::pair<Nanoseconds, Quaterniond>>& kinect) const {
+    std::sort(watch.begin(), watch.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    std::vector<Quaterniond> world_q_bone, earth_q_sensor;
+    for (const auto& [t, q] : kinect) {
+      const auto after =
+          std::lower_bound(watch.begin(), watch.end(), t,
+                           [](const auto& sample, Nanoseconds time) { return sample.first < time; });
+      if (after == watch.end() || after == watch.begin()) continue;
+      const auto before = std::prev(after);
+      const Nanoseconds span = after->first - before->first;
+      if (span > std::chrono::milliseconds(50) || span.count() <= 0) continue;
+      const double s = static_cast<double>((t - before->first).count()) / static_cast<double>(span.count());
+      world_q_bone.push_back(q);
+      earth_q_sensor.push_back(slerp(before->second, after->second, s));
+    }
+    const std::size_t pairs =
+        std::min(world_q_bone.size(), std::max<std::size_t>(1, options_.auto_calibration_pairs));
+    std::vector<Quaterniond> reference, sensor;
+    for (std::size_t i = 0; i < pairs; ++i) {
+      const std::size_t k = i * world_q_bone.size() / pairs;
+      reference.push_back(world_q_bone[k]);
+      sensor.push_back(earth_q_sensor[k]);
+    }
+    return auto_calibrate(reference, sensor, options_.auto_calibration);
+  }
+
   /// The channel index of a watch role in the resampler: 25 wrist, 26 arm.
   static std::size_t watch_channel_index(OrientationSource role) {
     return role == OrientationSource::wrist_watch ? kinect_v2::joint_count : kinect_v2::joint_count + 1;
   }
 
   void frames_pass(const FrameSink& sink) {
-    constexpr std::size_t channel_count = kinect_v2::joint_count + 2;
+    // Channels: 25 Kinect joints, the two watch roles, and in a watch-only session every watch as it is.
+    const std::size_t raw_watch_channel = kinect_v2::joint_count + 2;
+    const std::size_t channel_count = raw_watch_channel + (watch_only() ? watches_.size() : 0);
     typename StreamingResampler<double>::Options resampler_options;
     resampler_options.gap = options_.gap;
     resampler_options.first_frame = first_frame_;
     StreamingResampler<double> resampler(*grid_, channel_count, resampler_options);
+    // A channel that gets no sample holds every frame back until max_pending_frames
+    // (65536 frames, about 60 MB): close those now (leaves have no orientation of their own).
+    for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
+      if (!kinect_.presenter || kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))) resampler.close(j);
+    for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch})
+      if (std::none_of(watches_.begin(), watches_.end(),
+                       [&](const WatchChannel& w) { return w.role == role && w.sensor; }))
+        resampler.close(watch_channel_index(role));
 
     std::map<std::uint32_t, ClockEstimator> replayed;
     ClockEstimator kinect_replayed(kinect_.clock.options());
@@ -480,10 +590,10 @@ class Replay {
     using OrientationQueue =
         std::priority_queue<detail::TimeOrdered<Quaterniond>, std::vector<detail::TimeOrdered<Quaterniond>>,
                             std::greater<>>;
-    std::array<OrientationQueue, channel_count> orientation_queue;
-    std::array<Nanoseconds, channel_count> channel_newest, channel_last;
-    channel_newest.fill(Nanoseconds(std::numeric_limits<std::int64_t>::min()));
-    channel_last.fill(Nanoseconds(std::numeric_limits<std::int64_t>::min()));
+    std::vector<OrientationQueue> orientation_queue(channel_count);
+    std::vector<Nanoseconds> channel_newest(channel_count,
+                                            Nanoseconds(std::numeric_limits<std::int64_t>::min()));
+    std::vector<Nanoseconds> channel_last = channel_newest;
     std::priority_queue<detail::TimeOrdered<detail::KinectPositions>,
                         std::vector<detail::TimeOrdered<detail::KinectPositions>>, std::greater<>>
         position_queue;
@@ -575,6 +685,11 @@ class Replay {
       }
       out.index = f.index;
       out.time = f.time;
+      out.watch_orientation.resize(channel_count - raw_watch_channel);
+      for (std::size_t w = 0; w < out.watch_orientation.size(); ++w)
+        out.watch_orientation[w] = f.status[raw_watch_channel + w] == FrameStatus::valid
+                                       ? std::optional<Quaterniond>(f.q[raw_watch_channel + w])
+                                       : std::nullopt;
       out.wrist_state = states[wrist];
       const bool keep = table && find_shapes(f.time);
       for (std::size_t s = 0; s < setups; ++s) {
@@ -625,7 +740,7 @@ class Replay {
     const auto pull_frames = [&] {
       // A frame is emitted once the Kinect positions around it are known too.
       while (next_frame < end_frame &&
-             (positions.empty() ? false : positions.back().time > grid_->time(next_frame)) &&
+             (watch_only() || (!positions.empty() && positions.back().time > grid_->time(next_frame))) &&
              resampler.pull(frame)) {
         emit(frame);
         ++next_frame;
@@ -637,8 +752,10 @@ class Replay {
         WatchChannel& channel = watch(*record.stream);
         auto [it, fresh] = replayed.try_emplace(channel.stream_id, channel.clock.options());
         const Nanoseconds t = watch_common(channel, it->second, *w);
-        if (!channel.role || !channel.sensor) return true;
         const auto q = safe_normalized(from_wxyz<double>(w->wxyz[0], w->wxyz[1], w->wxyz[2], w->wxyz[3]));
+        if (q && watch_only())
+          add_orientation(raw_watch_channel + static_cast<std::size_t>(&channel - watches_.data()), t, *q);
+        if (!channel.role || !channel.sensor) return true;
         if (!q) {
           ++late_samples_;
           return true;
