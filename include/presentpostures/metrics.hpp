@@ -34,7 +34,6 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
-#include <deque>
 #include <limits>
 #include <memory>
 #include <nanoflann.hpp>
@@ -309,7 +308,11 @@ struct StreamingShapeMetricsOptions {
   /// Must be in (0, 0.1].
   double quantile_relative_accuracy = 1e-4;
   /// Bucket mode: distances below this (metres) count as 0. Must be > 0.
-  double quantile_zero_distance = 1e-9;
+  double quantile_zero_distance = 1e-5;
+  /// Bucket mode: the buckets end here (metres); larger distances share the
+  /// last bucket, so quantiles above it are only bounded by the exact max.
+  /// Must exceed quantile_zero_distance.
+  double quantile_max_distance = 10;
   /// Most truth points in one leaf of the coverage tree. Must be >= 1;
   /// results do not depend on it.
   std::size_t coverage_leaf_size = 16;
@@ -332,9 +335,10 @@ struct StreamingShapeMetricsOptions {
 ///   visits only the truth points it may be nearer to. The result is the
 ///   batch shape_coverage (the same squared-distance arithmetic).
 ///
-/// Memory: O(M) for M truth points plus the bucket range (at most about
-/// ln(max / quantile_zero_distance) / (2 a) counters: 400 kB for 0.01 mm to
-/// 0.3 m at a = 1e-4), independent of the trace length. Cost per add: one
+/// Memory: O(M) for M truth points; in bucket mode plus a fixed
+/// ln(quantile_max_distance / quantile_zero_distance) / (2 a) 4-byte
+/// counters (276 kB by default), allocated once: independent of the trace
+/// length (at most 2^32 - 1 trace points). Cost per add: one
 /// nearest-neighbour query plus the coverage tree's nodes near the point
 /// (the first point visits every truth point).
 ///
@@ -404,8 +408,9 @@ class StreamingShapeMetrics {
     PRESENTPOSTURES_ASSERT(
         options_.quantile_relative_accuracy > 0 && options_.quantile_relative_accuracy <= 0.1,
         "StreamingShapeMetrics: quantile_relative_accuracy not in (0, 0.1]");
-    PRESENTPOSTURES_ASSERT(options_.quantile_zero_distance > 0,
-                           "StreamingShapeMetrics: quantile_zero_distance <= 0");
+    PRESENTPOSTURES_ASSERT(options_.quantile_zero_distance > 0 &&
+                               options_.quantile_max_distance > options_.quantile_zero_distance,
+                           "StreamingShapeMetrics: need 0 < quantile_zero_distance < quantile_max_distance");
     const double a = options_.quantile_relative_accuracy;
     log_gamma_ = std::log((1 + a) / (1 - a));
     if (!truth_) return;
@@ -491,26 +496,27 @@ class StreamingShapeMetrics {
     }
     exact_.push_back(distance);
     if (exact_.size() <= options_.exact_quantile_limit) return;
+    first_bucket_ = bucket_index(options_.quantile_zero_distance);
+    buckets_.assign(
+        static_cast<std::size_t>(bucket_index(options_.quantile_max_distance) - first_bucket_ + 1), 0);
     for (const Scalar d : exact_) count_in_bucket(d);
     std::vector<Scalar>().swap(exact_);
     bucketed_ = true;
   }
 
+  std::int64_t bucket_index(double distance) const {
+    return static_cast<std::int64_t>(std::ceil(std::log(distance) / log_gamma_));
+  }
+
   void count_in_bucket(Scalar distance) {
+    PRESENTPOSTURES_ASSERT(count_ < std::numeric_limits<std::uint32_t>::max(),
+                           "StreamingShapeMetrics: more than 2^32 - 1 trace points");
     if (distance < options_.quantile_zero_distance) {
       ++zero_bucket_;
       return;
     }
-    const auto i = static_cast<std::int64_t>(std::ceil(std::log(static_cast<double>(distance)) / log_gamma_));
-    if (buckets_.empty()) {
-      first_bucket_ = i;
-    } else if (i < first_bucket_) {
-      buckets_.insert(buckets_.begin(), static_cast<std::size_t>(first_bucket_ - i), 0);
-      first_bucket_ = i;
-    }
-    const auto slot = static_cast<std::size_t>(i - first_bucket_);
-    if (slot >= buckets_.size()) buckets_.resize(slot + 1, 0);
-    ++buckets_[slot];
+    const std::int64_t i = std::max(first_bucket_, bucket_index(static_cast<double>(distance)));
+    ++buckets_[std::min(buckets_.size() - 1, static_cast<std::size_t>(i - first_bucket_))];
   }
 
   // The rank-th smallest fit distance (0-based) from the buckets, clamped to the exact min and max.
@@ -561,7 +567,7 @@ class StreamingShapeMetrics {
   double log_gamma_ = 0;
   std::size_t zero_bucket_ = 0;
   std::int64_t first_bucket_ = 0;
-  std::deque<std::uint64_t> buckets_;  // counts of buckets first_bucket_, first_bucket_ + 1, ...
+  std::vector<std::uint32_t> buckets_;  // counts of buckets first_bucket_, first_bucket_ + 1, ...
   // Coverage: truth points in tree order, order_[k] their index in the truth set.
   PointSet<Scalar, Dim> points_;
   std::vector<std::size_t> order_;
