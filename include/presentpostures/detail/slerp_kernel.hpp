@@ -11,7 +11,7 @@
 ///   s = |b - a| = 2 sin(theta/2),  c = |b + a| = 2 cos(theta/2),
 ///   tau = tan(theta/4) = s / (c + 2)            (half-angle formula, s^2 + c^2 = 4)
 ///   theta = 4 atan(tau),  tau in [0, tan(pi/8)]  (no range reduction needed)
-///   sinc(theta) = sin(4 psi) / (4 psi) = (1 - tau^2) / ((1 + tau^2)^2 * atan(tau)/tau)
+///   theta / sin(theta) = 8 (atan(tau)/tau) / (c (c + 2))   (sin theta = s c / 2)
 ///   q(t) = (1-t) sinc((1-t) theta) / sinc(theta) * a + t sinc(t theta) / sinc(theta) * b.
 /// |b - a| is formed from the differences, so identical and near-identical
 /// inputs keep full relative precision (no 1 - dot cancellation), no quantity
@@ -27,16 +27,12 @@
 
 namespace presentpostures::detail {
 
+/// Lanes per block: four SIMD packets, enough independent work to hide the
+/// square root and division latencies, small enough that the compiler
+/// inlines all of Eigen's expression code.
 template <class Scalar>
-struct SlerpKernelTraits;
-
-template <>
-struct SlerpKernelTraits<double> {
-  static constexpr int lanes = 8;
-};
-template <>
-struct SlerpKernelTraits<float> {
-  static constexpr int lanes = 16;
+struct SlerpKernelTraits {
+  static constexpr int lanes = 4 * Eigen::internal::packet_traits<Scalar>::size;
 };
 
 /// One block of inputs and outputs. a and b must be unit (either hemisphere);
@@ -69,7 +65,7 @@ struct SlerpBlock {
 
 /// Horner evaluation, coefficients highest degree first.
 template <class Lane, class Scalar, std::size_t N>
-EIGEN_STRONG_INLINE Lane horner(const Lane& u, const Scalar (&c)[N]) {
+EIGEN_ALWAYS_INLINE Lane horner(const Lane& u, const Scalar (&c)[N]) {
   Lane p = u * c[0] + c[1];
   for (std::size_t i = 2; i < N; ++i) p = p * u + c[i];
   return p;
@@ -77,26 +73,35 @@ EIGEN_STRONG_INLINE Lane horner(const Lane& u, const Scalar (&c)[N]) {
 
 /// sin(x)/x in u = x^2 on [0, (pi/2)^2] and atan(tau)/tau in z = tau^2 on
 /// [0, tan(pi/8)^2]: near-minimax Chebyshev fits printed by
-/// scripts/fit_slerp_kernel.py (mpmath, 40 digits). Fit errors: sinc 2.1e-19
-/// (double) / 4.3e-9 (float), atan ratio 1.3e-18 / 1.9e-8.
+/// scripts/fit_slerp_kernel.py (mpmath, 40 digits), with the constant term
+/// exactly 1 (identical inputs give exactly their value). Fit errors: sinc
+/// 4.6e-16 (double) / 1.7e-8 (float), atan ratio 1.5e-16 / 7.9e-8: the lowest
+/// degrees that keep double at its rounding error (| |q| - 1 | < 10 epsilon).
 template <class Scalar>
 struct SlerpSeries;
 
 template <>
 struct SlerpSeries<double> {
-  static constexpr double sinc[] = {2.7215749422983443e-15, -7.6430265579716325e-13, 1.605894087848656e-10,
-                                    -2.505210689056952e-08, 2.7557319211229606e-06,  -0.00019841269841208676,
-                                    0.0083333333333331858,  -0.16666666666666666,    1.0};
-  static constexpr double atan_ratio[] = {-0.017805397205419446, 0.037965257453865933,  -0.05035102456601552,
-                                          0.058468782973308722,  -0.066629518136291907, 0.076920453309022252,
-                                          -0.090908968090640266, 0.11111110744919658,   -0.14285714279250245,
-                                          0.19999999999940893,   -0.33333333333333121,  1.0};
+  static constexpr double sinc[] = {
+      -7.4080548895426104e-13, 1.6050972244135636e-10, -2.5051972921545551e-08, 2.7557318055685783e-06,
+      -0.00019841269836469024, 0.0083333333333259329,  -0.16666666666666649,    1.0};
+  static constexpr double atan_ratio[] = {0.022750526993361671,
+                                          -0.044833346222728859,
+                                          0.057363321659076427,
+                                          -0.066496136952916687,
+                                          0.076910551583931494,
+                                          -0.09090852557176049,
+                                          0.11111109636534361,
+                                          -0.14285714266096619,
+                                          0.19999999999898407,
+                                          -0.33333333333333248,
+                                          1.0};
 };
 
 template <>
 struct SlerpSeries<float> {
-  static constexpr float sinc[] = {2.60510764e-06f, -0.000198090174f, 0.00833305017f, -0.166666579f, 1.0f};
-  static constexpr float atan_ratio[] = {0.0797629181f, -0.138484902f, 0.199740824f, -0.333327858f, 1.0f};
+  static constexpr float sinc[] = {2.63475639e-06f, -0.000198227395f, 0.00833324214f, -0.16666666f, 1.0f};
+  static constexpr float atan_ratio[] = {0.0852049204f, -0.140241428f, 0.199912377f, -0.333332866f, 1.0f};
 };
 
 // GCC 12 reports -Wuninitialized inside its own AVX-512 intrinsics
@@ -109,30 +114,32 @@ struct SlerpSeries<float> {
 
 /// Eq. (6) for every lane of `block` (see the file comment for the math).
 /// b is put on a's hemisphere here: |b - a| and |b + a| swap roles when
-/// a.b < 0, and b's weight changes sign.
+/// a.b < 0, and b's weight changes sign. One square root and two divisions
+/// per lane (they dominate the cost on narrow SIMD): 1 / (c + 2) and
+/// theta / sin(theta) both come from 1 / (c (c + 2)).
 template <class Scalar>
 EIGEN_DONT_INLINE void slerp_block(SlerpBlock<Scalar>& block) {
   using Lane = typename SlerpBlock<Scalar>::Lane;
   using Series = SlerpSeries<Scalar>;
-  const Lane t = block.t_numerator / block.t_denominator;
   const Lane difference2 = (block.bw - block.aw).square() + (block.bx - block.ax).square() +
                            (block.by - block.ay).square() + (block.bz - block.az).square();
   const Lane sum2 = (block.bw + block.aw).square() + (block.bx + block.ax).square() +
                     (block.by + block.ay).square() + (block.bz + block.az).square();
   const Lane sign = (sum2 >= difference2).select(Lane::Constant(Scalar(1)), Lane::Constant(Scalar(-1)));
-  const Lane s = difference2.min(sum2).sqrt();  // |b - a| after alignment
-  const Lane c = difference2.max(sum2).sqrt();  // |b + a| after alignment
-  const Lane tau = s / (c + Scalar(2));
-  const Lane z = tau * tau;
-  const Lane atan_ratio = horner(z, Series::atan_ratio);  // atan(tau) / tau
-  const Lane theta = Scalar(4) * tau * atan_ratio;
-  // 1 / sinc(theta) = (1 + z)^2 * (atan(tau)/tau) / (1 - z); 1 - z >= 0.82.
-  const Lane inverse_sinc = (Scalar(1) + z).square() * atan_ratio / (Scalar(1) - z);
+  const Lane s2 = difference2.min(sum2);        // |b - a|^2 after alignment
+  const Lane c = difference2.max(sum2).sqrt();  // |b + a| after alignment, in [sqrt 2, 2]
+  const Lane t = block.t_numerator / block.t_denominator;
+  const Lane inverse_k = (c * (c + Scalar(2))).inverse();  // 1 / (c (c + 2))
+  const Lane r = c * inverse_k;                            // 1 / (c + 2)
+  const Lane z = s2 * r * r;                               // tau^2
+  const Lane atan_ratio = horner(z, Series::atan_ratio);   // atan(tau) / tau
+  const Lane theta2 = Scalar(16) * z * atan_ratio.square();
+  // 1 / sinc(theta) = theta / sin(theta) = 8 (atan(tau)/tau) / (c (c + 2)).
+  const Lane inverse_sinc = Scalar(8) * atan_ratio * inverse_k;
   const Lane one_minus_t = Scalar(1) - t;
-  const Lane x_a = one_minus_t * theta;
-  const Lane x_b = t * theta;
-  const Lane weight_a = one_minus_t * horner(Lane(x_a * x_a), Series::sinc) * inverse_sinc;
-  const Lane weight_b = sign * t * horner(Lane(x_b * x_b), Series::sinc) * inverse_sinc;
+  const Lane weight_a =
+      one_minus_t * horner(Lane(one_minus_t.square() * theta2), Series::sinc) * inverse_sinc;
+  const Lane weight_b = sign * t * horner(Lane(t.square() * theta2), Series::sinc) * inverse_sinc;
   block.qw = weight_a * block.aw + weight_b * block.bw;
   block.qx = weight_a * block.ax + weight_b * block.bx;
   block.qy = weight_a * block.ay + weight_b * block.by;
