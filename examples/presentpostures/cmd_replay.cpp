@@ -1,5 +1,5 @@
 // presentpostures replay SESSION.xdf [--setup K|KW|KWA|fused|all] [--frame-ms 10]
-//                        [--calibration auto|poses] --out DIR
+//                        [--calibration auto|poses] [--truth TRUTH.csv] --out DIR
 //
 // Replays a session log (pipeline/replay.hpp) and writes, per setup,
 // DIR/trace_<setup>.csv (t_ms,x,y,z: world frame, metres; nan where the
@@ -9,6 +9,18 @@
 // `presentpostures receive`) gives DIR/orientation_<sensor>.csv per watch
 // instead (t_ms,w,x,y,z: the watch's own earth_q_sensor on the frame grid,
 // nan outside its samples) and report.json, no traces and no Table I.
+//
+// --truth TRUTH.csv (simulate's true wrist path, t_ms,x,y,z): each setup's
+// wrist error against it (interpolated at the frame times) goes to stdout
+// and report.json, over the writing frames (the true wrist within 0.1 m of
+// the board plane) and over every frame after the calibration poses. A
+// session without a board pattern then gets DIR/traces.svg too: the truth
+// and each setup's trace at the writing frames, projected onto the board
+// plane (the truth's best-fit plane if the session has no board).
+//
+// traces.svg is bounded whatever the session's length: with a pattern it
+// draws each shape's first five windows; from a truth, at most
+// figure_max_points points per panel, at least 1 mm apart.
 
 #include <unistd.h>
 
@@ -16,8 +28,10 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <presentpostures/io/bvh.hpp>
 #include <presentpostures/io/csv.hpp>
 #include <presentpostures/io/svg.hpp>
@@ -35,8 +49,79 @@ struct ReplayCommandOptions {
   std::string setup = "all";
   double frame_ms = 0;
   std::string calibration;
+  std::string truth;
   std::string out;
 };
+
+constexpr std::size_t figure_windows_per_shape = 5;
+constexpr std::size_t figure_max_points = 20000;
+constexpr double figure_min_step_m = 0.001;
+constexpr double writing_max_height_m = 0.1;
+
+/// simulate's truth file: t_ms,x,y,z in time order.
+struct TruthPath {
+  std::vector<Nanoseconds> time;
+  std::vector<Eigen::Vector3d> wrist;
+};
+
+TruthPath read_truth(const std::string& name) {
+  std::ifstream file(name);
+  if (!file) throw InputError({name, std::nullopt, std::nullopt, std::nullopt}, "cannot open file");
+  io::CsvReader csv(file, name);
+  csv.expect_header({"t_ms", "x", "y", "z"});
+  TruthPath truth;
+  while (csv.next_row()) {
+    const Nanoseconds t = csv.milliseconds(0);
+    if (!truth.time.empty() && t < truth.time.back()) csv.fail(0, "time goes backwards");
+    truth.time.push_back(t);
+    truth.wrist.emplace_back(csv.finite_number(1), csv.finite_number(2), csv.finite_number(3));
+  }
+  if (truth.time.size() < 2)
+    throw InputError({name, csv.line() + 1, std::nullopt, std::nullopt}, "needs at least two rows");
+  return truth;
+}
+
+/// The truth at frame times in increasing order (linear between rows), nullopt outside its span.
+class TruthCursor {
+ public:
+  explicit TruthCursor(const TruthPath& truth) : truth_(truth) {}
+  std::optional<Eigen::Vector3d> at(Nanoseconds t) {
+    const auto& time = truth_.time;
+    if (t < time.front() || t > time.back()) return std::nullopt;
+    while (next_ + 1 < time.size() && time[next_] < t) ++next_;
+    if (next_ == 0 || time[next_] == t) return truth_.wrist[next_];
+    const Nanoseconds span = time[next_] - time[next_ - 1];
+    const double s = static_cast<double>((t - time[next_ - 1]).count()) / static_cast<double>(span.count());
+    return (1 - s) * truth_.wrist[next_ - 1] + s * truth_.wrist[next_];
+  }
+
+ private:
+  const TruthPath& truth_;
+  std::size_t next_ = 0;
+};
+
+/// Adds a figure point: a new polyline after a pen lift, points closer than figure_min_step_m left out.
+void add_figure_point(std::vector<std::vector<Eigen::Vector2d>>& lines, std::size_t& points, bool pen_down,
+                      const Eigen::Vector2d& p) {
+  if (!pen_down) {
+    if (!lines.empty() && !lines.back().empty()) lines.emplace_back();
+    return;
+  }
+  if (points >= figure_max_points) return;
+  if (lines.empty()) lines.emplace_back();
+  if (!lines.back().empty() && (lines.back().back() - p).norm() < figure_min_step_m) return;
+  lines.back().push_back(p);
+  ++points;
+}
+
+nlohmann::json error_json(const std::optional<DistanceSummary<double>>& summary) {
+  if (!summary) return {{"frames", 0}};
+  return {{"frames", summary->count},
+          {"mean_cm", 100 * summary->mean},
+          {"median_cm", 100 * summary->median},
+          {"p95_cm", 100 * summary->p95},
+          {"max_cm", 100 * summary->max}};
+}
 
 nlohmann::json wxyz(const Quaterniond& q) { return {q.w(), q.x(), q.y(), q.z()}; }
 
@@ -204,7 +289,35 @@ void run(const ReplayCommandOptions& options) {
   }
   // Board-plane polylines for the figure: points inside shape windows, broken at window edges.
   std::vector<std::vector<std::vector<Eigen::Vector2d>>> figure(setups.size());
-  const bool board = replay.events().board.has_value() && replay.events().pattern.has_value();
+  const auto& events = replay.events();
+  const bool board = events.board.has_value() && events.pattern.has_value();
+  // The windows drawn: each shape's first figure_windows_per_shape, so the figure stays bounded.
+  std::vector<pipeline::Window> figure_windows;
+  std::map<BoardShapeId, std::size_t> windows_per_shape;
+  for (const auto& w : events.shape_windows)
+    if (++windows_per_shape[w.shape] <= figure_windows_per_shape) figure_windows.push_back({w.begin, w.end});
+
+  std::optional<TruthPath> truth;
+  std::optional<BoardPlacement<double>> truth_plane;
+  if (!options.truth.empty()) {
+    truth = read_truth(options.truth);
+    truth_plane = events.board;
+    if (!truth_plane) {
+      const auto plane = fit_plane(truth->wrist);
+      if (plane)
+        truth_plane = board_placement_on_plane<double>(plane->plane, Eigen::Vector3d::UnitY(),
+                                                       -plane->plane.point, plane->plane.point);
+    }
+  }
+  const Nanoseconds calibrated_from =
+      std::max(events.alignment ? events.alignment->end : Nanoseconds(0),
+               events.default_pose ? events.default_pose->end : Nanoseconds(0));
+  std::optional<TruthCursor> truth_cursor;
+  if (truth) truth_cursor.emplace(*truth);
+  std::vector<std::vector<double>> writing_errors(setups.size()), calibrated_errors(setups.size());
+  std::vector<std::vector<Eigen::Vector2d>> truth_figure;
+  std::size_t truth_figure_points = 0;
+  std::vector<std::size_t> figure_points(setups.size(), 0);
   const bool progress = isatty(STDERR_FILENO) != 0;
   std::vector<kinect_v2::BodyPose<double>> rest(setups.size());
   char line[160];
@@ -212,8 +325,15 @@ void run(const ReplayCommandOptions& options) {
   replay.run([&](const pipeline::ReplayFrame& frame) {
     const std::string t = io::format_decimal_ms(frame.time);
     bool drawing = false;
-    for (const auto& w : replay.events().shape_windows)
+    for (const auto& w : figure_windows)
       if (frame.time >= w.begin && frame.time < w.end) drawing = true;
+    const std::optional<Eigen::Vector3d> true_wrist =
+        truth_cursor ? truth_cursor->at(frame.time) : std::nullopt;
+    const bool writing = true_wrist && truth_plane &&
+                         std::abs(truth_plane->height_above_board(*true_wrist)) <= writing_max_height_m;
+    if (!board && truth_plane && true_wrist)
+      add_figure_point(truth_figure, truth_figure_points, writing,
+                       truth_plane->board_from_world(*true_wrist));
     for (std::size_t s = 0; s < setups.size(); ++s) {
       const auto& p = frame.trace[s].position;
       if (p)
@@ -236,6 +356,14 @@ void run(const ReplayCommandOptions& options) {
         } else if (!lines.empty() && !lines.back().empty()) {
           lines.emplace_back();
         }
+      } else if (truth_plane && true_wrist) {
+        add_figure_point(figure[s], figure_points[s], writing && p,
+                         p ? truth_plane->board_from_world(*p) : Eigen::Vector2d::Zero());
+      }
+      if (p && true_wrist) {
+        const double error = (*p - *true_wrist).norm();
+        if (writing) writing_errors[s].push_back(error);
+        if (frame.time >= calibrated_from) calibrated_errors[s].push_back(error);
       }
     }
     if (progress && (++done % 1000 == 0 || done == frame_count))
@@ -326,6 +454,40 @@ void run(const ReplayCommandOptions& options) {
     std::ofstream svg(options.out + "/traces.svg");
     io::write_svg_figure(svg, pattern, panels);
   }
+  if (truth) {
+    nlohmann::json errors = nlohmann::json::object();
+    std::printf("wrist trace against %s [cm]; writing: the true wrist within %.2f m of the board plane\n",
+                options.truth.c_str(), writing_max_height_m);
+    std::printf("%-6s %-17s %7s %8s %8s %8s %8s\n", "setup", "frames", "count", "mean", "median", "p95",
+                "max");
+    for (std::size_t s = 0; s < setups.size(); ++s) {
+      const auto writing = summarize_distances(writing_errors[s]);
+      const auto calibrated = summarize_distances(calibrated_errors[s]);
+      errors[to_string(setups[s])] = {{"writing", error_json(writing)},
+                                      {"after_calibration", error_json(calibrated)}};
+      for (const auto& [name, summary] :
+           {std::pair{"writing", writing}, std::pair{"after_calibration", calibrated}})
+        if (summary)
+          std::printf("%-6s %-17s %7zu %8.2f %8.2f %8.2f %8.2f\n", to_string(setups[s]), name, summary->count,
+                      100 * summary->mean, 100 * summary->median, 100 * summary->p95, 100 * summary->max);
+    }
+    report["truth_error"] = {{"file", options.truth},
+                             {"writing_max_height_m", writing_max_height_m},
+                             {"after_calibration_from_ms", to_milliseconds(calibrated_from)},
+                             {"interpolation", "linear between truth rows"},
+                             {"setups", errors}};
+    if (!board && truth_plane) {
+      std::vector<io::SvgPanel> panels{{"truth (writing frames)", {}, "#000000"}};
+      const char* colours[] = {"#d62728", "#1f77b4", "#2ca02c", "#9467bd"};
+      for (std::size_t s = 0; s < setups.size(); ++s)
+        panels.push_back({std::string("setup ") + to_string(setups[s]), figure[s], colours[s % 4]});
+      io::SvgFigureOptions svg_options;
+      svg_options.closed_pattern = false;
+      svg_options.margin_m = 0.03;
+      std::ofstream svg(options.out + "/traces.svg");
+      io::write_svg_figure(svg, truth_figure, panels, svg_options);
+    }
+  }
   std::ofstream(options.out + "/report.json") << report.dump(2) << '\n';
 }
 
@@ -346,6 +508,10 @@ void register_replay(CLI::App& app) {
                    "watch calibration: poses (alignment and default pose) or auto (from motion against the "
                    "Kinect); default: poses where the session has both, else auto")
       ->check(CLI::IsMember({"auto", "poses"}));
+  command
+      ->add_option("--truth", options->truth,
+                   "true wrist path (simulate --truth, t_ms,x,y,z): trace errors; figure without a pattern")
+      ->check(CLI::ExistingFile);
   command->add_option("--out", options->out, "output directory")->required();
   command->callback([options] { run(*options); });
 }

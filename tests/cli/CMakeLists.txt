@@ -75,3 +75,16 @@ presentpostures_add_cli_test(cli_replay_bad_calibration
 presentpostures_add_cli_test(cli_simulate_bad_setting "simulate|--seed|1|--setting|3|-o|x.xdf|--truth|x.csv"
   EXPECT_RC=2 "EXPECT_STDERR=--setting")
 presentpostures_add_cli_test(cli_simulate_short "simulate|--seed|3|--duration-s|5|-o|${CMAKE_CURRENT_BINARY_DIR}/short.xdf|--truth|${CMAKE_CURRENT_BINARY_DIR}/short.csv")
+
+# A session simulated from the CMU chalkboard BVH (no board pattern): replay --truth writes the
+# trace errors and traces.svg (the README's docs/cmu_chalkboard_traces.svg comes from these commands).
+set(cmu ${PROJECT_SOURCE_DIR}/tests/data/cmu_79_32_chalkboard_writing.bvh)
+presentpostures_add_cli_test(cli_simulate_cmu
+  "simulate|--seed|7|--motion|${cmu}|-o|${CMAKE_CURRENT_BINARY_DIR}/cmu.xdf|--truth|${CMAKE_CURRENT_BINARY_DIR}/cmu_truth.csv")
+set_tests_properties(cli_simulate_cmu PROPERTIES FIXTURES_SETUP cli_cmu)
+presentpostures_add_cli_test(cli_replay_cmu_truth
+  "replay|${CMAKE_CURRENT_BINARY_DIR}/cmu.xdf|--truth|${CMAKE_CURRENT_BINARY_DIR}/cmu_truth.csv|--out|${CMAKE_CURRENT_BINARY_DIR}/cmu_replay"
+  "EXPECT_STDOUT=wrist trace against.*KW +writing +[0-9]+ .*KWA +writing"
+  "EXPECT_FILE=${CMAKE_CURRENT_BINARY_DIR}/cmu_replay/traces.svg"
+  "EXPECT_FILE_CONTENT=<svg .*truth \\(writing frames\\).*setup KW<.*<polyline")
+set_tests_properties(cli_replay_cmu_truth PROPERTIES FIXTURES_REQUIRED cli_cmu)

@@ -1,11 +1,16 @@
 # Runs one command-line call and checks what it did:
 #   cmake -DCOMMAND="prog|arg|..." [-DEXPECT_RC=n] [-DEXPECT_STDOUT=regex] [-DEXPECT_STDERR=regex]
-#         [-DEXPECT_LINES=n] [-DJSON_KEYS="a|b"] [-DJSON_RANGES="path.to.number:lo:hi|..."] -P check_cli.cmake
+#         [-DEXPECT_LINES=n] [-DJSON_KEYS="a|b"] [-DJSON_RANGES="path.to.number:lo:hi|..."]
+#         [-DEXPECT_FILE=path [-DEXPECT_FILE_CONTENT=regex]] -P check_cli.cmake
 # Arguments are separated by '|'. JSON_KEYS: stdout is exactly one JSON object
 # with exactly these members; JSON_RANGES: the number at a dotted path lies in [lo, hi].
+# EXPECT_FILE: the command writes that file (removed first, so an old one does not count).
 string(REPLACE "|" ";" command "${COMMAND}")
 if(NOT DEFINED EXPECT_RC)
   set(EXPECT_RC 0)
+endif()
+if(DEFINED EXPECT_FILE)
+  file(REMOVE "${EXPECT_FILE}")
 endif()
 execute_process(COMMAND ${command} RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
 function(fail message)
@@ -58,4 +63,13 @@ if(DEFINED JSON_RANGES)
       fail("${path} = '${value}' not in [${lo}, ${hi}] ${json_error}")
     endif()
   endforeach()
+endif()
+if(DEFINED EXPECT_FILE)
+  if(NOT EXISTS "${EXPECT_FILE}")
+    fail("${EXPECT_FILE} was not written")
+  endif()
+  file(READ "${EXPECT_FILE}" written)
+  if(DEFINED EXPECT_FILE_CONTENT AND NOT written MATCHES "${EXPECT_FILE_CONTENT}")
+    fail("${EXPECT_FILE} does not match '${EXPECT_FILE_CONTENT}'")
+  endif()
 endif()

@@ -28,6 +28,9 @@ struct SvgFigureOptions {
   double panel_width_px = 420;  ///< width of one panel
   double margin_m = 0.08;       ///< board margin around the pattern
   double stroke_px = 1.0;
+  /// The pattern's outlines are closed shapes (a board pattern); false draws
+  /// them as open paths (a recorded truth path).
+  bool closed_pattern = true;
 };
 
 /// Writes the figure. `pattern` holds the pattern's outlines (board
@@ -94,7 +97,7 @@ inline void write_svg_figure(std::ostream& out, const std::vector<std::vector<Ei
         << "\" y=\"17\" text-anchor=\"middle\" font-family=\"sans-serif\" font-size=\"14\">" << title
         << "</text>\n";
     out << "<g>\n";
-    for (const auto& outline : pattern) polyline(outline, x_offset, "#b0b0b0", 2.5, true);
+    for (const auto& outline : pattern) polyline(outline, x_offset, "#b0b0b0", 2.5, options.closed_pattern);
     for (const auto& line : panels[i].polylines)
       polyline(line, x_offset, panels[i].colour, options.stroke_px, false);
     out << "</g>\n";
