@@ -313,23 +313,42 @@ class SlerpBatcher {
 };
 
 /// Advances n to the first sample with time > t (n only ever grows: frames
-/// come in time order). Two branch-free steps first, because the number of
-/// samples between frames is a coin toss that defeats branch prediction;
-/// the loop then finishes the rare remainder.
+/// come in time order). The number of samples between frames is a coin toss
+/// that defeats branch prediction, so the common advances (0, 1 or 2) are
+/// counted branch-free from three independent loads: the next frame's search
+/// waits for one load latency, not a chain of them. The loop finishes the
+/// rare remainder.
 inline void advance_bracket(const Nanoseconds* times, std::size_t count, std::size_t& n, std::int64_t t) {
-  if (n + 2 < count) {
-    n += static_cast<std::size_t>(times[n].count() <= t);
-    n += static_cast<std::size_t>(times[n].count() <= t);
+  if (n + 3 <= count) {
+    const std::size_t step = static_cast<std::size_t>(times[n].count() <= t) +
+                             static_cast<std::size_t>(times[n + 1].count() <= t) +
+                             static_cast<std::size_t>(times[n + 2].count() <= t);
+    n += step;
+    if (step < 3) return;
   }
   while (n < count && times[n].count() <= t) ++n;
 }
 
-/// Output hemisphere continuity: q on last_valid's hemisphere, then remembered.
+/// Output hemisphere continuity: each valid frame is put on the previous
+/// valid output frame's hemisphere. The sign test uses the dot of the
+/// unaligned (raw) frames and a running sign, which gives the same hemisphere
+/// (negation is exact) without a floating-point dependency from frame to
+/// frame, so consecutive frames overlap in the pipeline.
 template <class Scalar>
-void continue_hemisphere(Quaternion<Scalar>& q, std::optional<Quaternion<Scalar>>& last_valid) {
-  if (last_valid) q = aligned_to(q, *last_valid);
-  last_valid = q;
-}
+class HemisphereChain {
+ public:
+  Quaternion<Scalar> next(const Quaternion<Scalar>& raw) {
+    // A sign factor instead of a branch on the output: x * -1 is exact.
+    if (raw.coeffs().dot(last_raw_.coeffs()) < Scalar(0)) sign_ = -sign_;
+    last_raw_ = raw;
+    return Quaternion<Scalar>(raw.coeffs() * sign_);
+  }
+
+ private:
+  // Zero before the first frame: its dot is 0, it keeps its sign.
+  Quaternion<Scalar> last_raw_ = Quaternion<Scalar>(Scalar(0), Scalar(0), Scalar(0), Scalar(0));
+  Scalar sign_ = Scalar(1);
+};
 }  // namespace detail
 
 // ---------------------------------------------------------------------------
@@ -392,68 +411,77 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
                       std::size_t out_stride = 1) {
   using Block = detail::SlerpBlock<Scalar>;
   constexpr int lanes = Block::lanes;
-  // Frames are staged a whole batch of blocks ahead of the kernel, so its
-  // vector loads never wait on the scalar stores that filled them.
-  constexpr int blocks = 16;
+  // Frames are staged several blocks ahead of the kernel, so its vector loads
+  // never wait on the scalar stores that filled them.
+  constexpr int blocks = 4;
   constexpr int batch = blocks * lanes;
   const Quaternion<Scalar> nan = detail::nan_quaternion<Scalar>();
+  const auto set_invalid = [&](std::size_t from, std::size_t to, FrameStatus why) {
+    for (std::size_t i = from; i < to; ++i) {
+      status[i * out_stride] = why;
+      out[i * out_stride] = nan;
+    }
+  };
+  if (sample_count == 0) return set_invalid(0, frame_count, FrameStatus::no_samples);
+  // Three ranges of frames: before the first sample, inside [t_first, t_last)
+  // (bracketed, the only place the kernel runs), at or after the last sample.
+  const auto local = [&](Nanoseconds t) {
+    const std::int64_t k = grid.first_at_or_after(t) - first_frame;
+    return static_cast<std::size_t>(std::clamp<std::int64_t>(k, 0, static_cast<std::int64_t>(frame_count)));
+  };
+  const std::size_t inside_begin = local(times[0]);
+  const std::size_t inside_end = local(times[sample_count - 1]);
+  set_invalid(0, inside_begin, FrameStatus::before_first);
+
   const std::int64_t max_gap = gap.max_gap ? gap.max_gap->count() : std::numeric_limits<std::int64_t>::max();
-  std::vector<Block> staged(blocks);
+  enum Kind : std::uint8_t { interpolated, exact, too_far };
+  Block staged[blocks];
   for (Block& block : staged) block.clear();
-  int job_of[batch];  // kernel job of each frame of the batch, -1 if none
-  std::optional<Quaternion<Scalar>> last_valid;
-  std::size_t n = 0;  // first sample with time > t_k
-  auto cursor = grid.cursor(first_frame);
-  for (std::size_t base = 0; base < frame_count; base += batch) {
-    const int count = static_cast<int>(std::min<std::size_t>(batch, frame_count - base));
-    int jobs = 0;
-    const auto add_job = [&](int i, const Quaternion<Scalar>& a, const Quaternion<Scalar>& b,
-                             std::int64_t numerator, std::int64_t denominator) {
-      detail::set_lane(staged[static_cast<std::size_t>(jobs / lanes)], jobs % lanes, a, b, numerator,
-                       denominator);
-      job_of[i] = jobs++;
-    };
+  std::size_t left[batch];  // index of the sample at or before each frame
+  Kind kind[batch];
+  detail::HemisphereChain<Scalar> chain;
+  auto cursor = grid.cursor(first_frame + static_cast<std::int64_t>(inside_begin));
+  // First sample with time > t_k; inside, 1 <= n < sample_count.
+  std::size_t n =
+      static_cast<std::size_t>(std::upper_bound(times, times + sample_count, cursor.time()) - times);
+  for (std::size_t base = inside_begin; base < inside_end; base += batch) {
+    const int count = static_cast<int>(std::min<std::size_t>(batch, inside_end - base));
+    // Phase 1: merge walk of frames and samples, every frame staged (no
+    // branch on its kind; exact and too_far lanes are overwritten below).
     for (int i = 0; i < count; ++i, cursor.next()) {
-      const std::size_t frame = (base + static_cast<std::size_t>(i)) * out_stride;
       const std::int64_t t = cursor.time().count();
       detail::advance_bracket(times, sample_count, n, t);
-      job_of[i] = -1;
-      if (n > 0 && n < sample_count) {
-        const std::int64_t t0 = times[n - 1].count();
-        const std::int64_t span = times[n].count() - t0;
-        PRESENTPOSTURES_ASSERT(span > 0, "resample_channel: sample times must increase");
-        if (t == t0) {  // exactly a sample
-          status[frame] = FrameStatus::valid;
-          out[frame] = samples[n - 1];
-        } else if (span <= max_gap) {
-          status[frame] = FrameStatus::valid;
-          add_job(i, samples[n - 1], samples[n], t - t0, span);
-        } else {
-          status[frame] = FrameStatus::gap;
-          out[frame] = nan;
-        }
-      } else if (sample_count == 0) {
-        status[frame] = FrameStatus::no_samples;
-        out[frame] = nan;
-      } else if (n == 0 || t != times[n - 1].count()) {
-        status[frame] = n == 0 ? FrameStatus::before_first : FrameStatus::after_last;
-        out[frame] = nan;
-      } else {  // exactly the last sample
-        status[frame] = FrameStatus::valid;
-        out[frame] = samples[n - 1];
-      }
+      const std::int64_t t0 = times[n - 1].count();
+      const std::int64_t span = times[n].count() - t0;
+      PRESENTPOSTURES_ASSERT(span > 0, "resample_channel: sample times must increase");
+      detail::set_lane(staged[i / lanes], i % lanes, samples[n - 1], samples[n], t - t0, span);
+      left[i] = n - 1;
+      kind[i] = t == t0 ? exact : span > max_gap ? too_far : interpolated;
     }
-    for (int block = 0; block * lanes < jobs; ++block)
-      detail::slerp_block(staged[static_cast<std::size_t>(block)]);
+    for (int block = 0; block * lanes < count; ++block) detail::slerp_block(staged[block]);
+    // Phase 2: statuses, exact samples, hemisphere continuity, stores.
     for (int i = 0; i < count; ++i) {
       const std::size_t frame = (base + static_cast<std::size_t>(i)) * out_stride;
-      if (status[frame] != FrameStatus::valid) continue;
-      if (job_of[i] >= 0)
-        out[frame] =
-            detail::lane_result(staged[static_cast<std::size_t>(job_of[i] / lanes)], job_of[i] % lanes);
-      detail::continue_hemisphere(out[frame], last_valid);
+      if (kind[i] == too_far) {
+        status[frame] = FrameStatus::gap;
+        out[frame] = nan;
+        continue;
+      }
+      status[frame] = FrameStatus::valid;
+      out[frame] =
+          chain.next(kind[i] == exact ? samples[left[i]] : detail::lane_result(staged[i / lanes], i % lanes));
     }
   }
+
+  // A frame exactly at the last sample is that sample; later ones are after_last.
+  std::size_t after = inside_end;
+  if (after < frame_count &&
+      grid.time(first_frame + static_cast<std::int64_t>(after)) == times[sample_count - 1]) {
+    status[after * out_stride] = FrameStatus::valid;
+    out[after * out_stride] = chain.next(samples[sample_count - 1]);
+    ++after;
+  }
+  set_invalid(after, frame_count, FrameStatus::after_last);
 }
 
 /// Frames of several channels on one grid, frame-major:
@@ -647,9 +675,9 @@ class StreamingResampler {
     frame.status.resize(channels_.size());
     for (std::size_t c = 0; c < channels_.size(); ++c) {
       frame.status[c] = pending_status(next_emit_, c);
-      frame.q[c] = frame.status[c] == FrameStatus::valid ? pending_q(next_emit_, c) : nan_;
-      if (frame.status[c] == FrameStatus::valid)
-        detail::continue_hemisphere(frame.q[c], channels_[c].last_output);
+      frame.q[c] = frame.status[c] == FrameStatus::valid
+                       ? channels_[c].output_chain.next(pending_q(next_emit_, c))
+                       : nan_;
     }
     pending_q_.erase(pending_q_.begin(), pending_q_.begin() + static_cast<std::ptrdiff_t>(channels_.size()));
     pending_status_.erase(pending_status_.begin(),
@@ -673,7 +701,7 @@ class StreamingResampler {
     std::size_t count = 0;
     Nanoseconds last_t{};
     Quaternion<Scalar> last_q = Quaternion<Scalar>::Identity();
-    std::optional<Quaternion<Scalar>> last_output;
+    detail::HemisphereChain<Scalar> output_chain;
     SampleCounts counts;
     bool closed = false;
   };
