@@ -42,10 +42,11 @@ presentpostures::OrientationSeries<Scalar> stream(double rate_hz) {
 }
 
 struct Workload {
+  const char* name;
   double rate_hz;
   std::int64_t frame_ns;
 };
-const Workload workloads[] = {{100.0, 16'666'667}, {50.0, 8'333'333}};
+const Workload workloads[] = {{"down", 100.0, 16'666'667}, {"up", 50.0, 8'333'333}};
 
 template <class Scalar>
 struct Setup {
@@ -64,6 +65,7 @@ struct Setup {
 
 template <class Scalar>
 void report(benchmark::State& state, std::size_t frames) {
+  state.SetLabel(workloads[state.range(0)].name);
   state.counters["frames_per_s"] = benchmark::Counter(
       static_cast<double>(frames) * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
@@ -151,13 +153,13 @@ void BM_Streaming(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK_TEMPLATE(BM_Batch, double)->Arg(0)->Arg(1)->ArgName("up");
-BENCHMARK_TEMPLATE(BM_EigenSlerp, double)->Arg(0)->Arg(1)->ArgName("up");
-BENCHMARK_TEMPLATE(BM_Copy, double)->Arg(0)->Arg(1)->ArgName("up");
-BENCHMARK_TEMPLATE(BM_Batch, float)->Arg(0)->Arg(1)->ArgName("up");
-BENCHMARK_TEMPLATE(BM_EigenSlerp, float)->Arg(0)->Arg(1)->ArgName("up");
-BENCHMARK_TEMPLATE(BM_Copy, float)->Arg(0)->Arg(1)->ArgName("up");
-BENCHMARK_TEMPLATE(BM_Streaming, double)->Arg(0)->Arg(1)->ArgName("up");
-BENCHMARK_TEMPLATE(BM_Streaming, float)->Arg(0)->Arg(1)->ArgName("up");
+BENCHMARK_TEMPLATE(BM_Batch, double)->Arg(0)->Arg(1)->ArgName("workload");
+BENCHMARK_TEMPLATE(BM_EigenSlerp, double)->Arg(0)->Arg(1)->ArgName("workload");
+BENCHMARK_TEMPLATE(BM_Copy, double)->Arg(0)->Arg(1)->ArgName("workload");
+BENCHMARK_TEMPLATE(BM_Batch, float)->Arg(0)->Arg(1)->ArgName("workload");
+BENCHMARK_TEMPLATE(BM_EigenSlerp, float)->Arg(0)->Arg(1)->ArgName("workload");
+BENCHMARK_TEMPLATE(BM_Copy, float)->Arg(0)->Arg(1)->ArgName("workload");
+BENCHMARK_TEMPLATE(BM_Streaming, double)->Arg(0)->Arg(1)->ArgName("workload");
+BENCHMARK_TEMPLATE(BM_Streaming, float)->Arg(0)->Arg(1)->ArgName("workload");
 
 BENCHMARK_MAIN();
