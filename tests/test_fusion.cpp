@@ -113,3 +113,50 @@ TEST_CASE("fused bone: sources by tracking state, hand-over without a jump", "[f
     CHECK(largest_step <= 0.6 * weight * dt / options.handover_s + 1e-9);
   }
 }
+
+TEST_CASE("fused arm: the Kinect wrist pulls the chain while tracked, and fades out when lost", "[fusion]") {
+  const Skeletond skeleton = kinect_v2::skeleton<double>();
+  const auto side = kinect_v2::Side::right;
+  const std::size_t shoulder = kinect_v2::index(kinect_v2::shoulder(side));
+  const std::size_t elbow = kinect_v2::index(kinect_v2::elbow(side));
+  const std::size_t wrist = kinect_v2::index(kinect_v2::wrist(side));
+  FusionOptions options;
+  FusedArm arm(skeleton, side, options);
+
+  // Watches and Kinect agree on the bones; the Kinect's reported wrist is 4 cm off the chain's end.
+  const Quaterniond upper = about(0.4, Eigen::Vector3d::UnitZ()), fore = about(1.1, Eigen::Vector3d::UnitZ());
+  SetupFrame<double> frame(skeleton.size());
+  frame.kinect_position[shoulder] = Eigen::Vector3d(0.2, 1.4, 2.0);
+  const Eigen::Vector3d chain = *frame.kinect_position[shoulder] + skeleton.bone_vector(elbow, upper) +
+                                skeleton.bone_vector(wrist, fore);
+  const Eigen::Vector3d kinect_offset(0.04, 0, 0);
+  frame.kinect_position[wrist] = chain + kinect_offset;
+  frame.orientation(OrientationSource::kinect, elbow) = upper;
+  frame.orientation(OrientationSource::kinect, wrist) = fore;
+  frame.orientation(OrientationSource::arm_watch, elbow) = upper;
+  frame.orientation(OrientationSource::wrist_watch, wrist) = fore;
+  std::array<kinect_v2::TrackingState, kinect_v2::joint_count> states;
+  states.fill(kinect_v2::TrackingState::Tracked);
+
+  const double dt = 0.01;
+  Nanoseconds t{0};
+  Eigen::Vector3d previous = chain;
+  double largest_step = 0;
+  const auto step = [&](int frames) {
+    for (int k = 0; k < frames; ++k) {
+      t += std::chrono::milliseconds(10);
+      const auto point = arm.update(t, frame, states);
+      REQUIRE(point.position);
+      largest_step = std::max(largest_step, (*point.position - previous).norm());
+      previous = *point.position;
+    }
+  };
+  step(100);
+  CHECK((previous - (chain + options.wrist_kinect_weight * kinect_offset)).norm() < 1e-9);
+  states[wrist] = kinect_v2::TrackingState::Inferred;
+  frame.kinect_position[wrist] = chain + Eigen::Vector3d(0.3, 0, 0);  // an Inferred jump: ignored
+  step(100);
+  CHECK((previous - chain).norm() < 1e-9);
+  // The 2 cm pull fades in and out over handover_s: steps of at most 2 cm * dt / handover_s.
+  CHECK(largest_step <= options.wrist_kinect_weight * kinect_offset.norm() * dt / options.handover_s + 1e-9);
+}

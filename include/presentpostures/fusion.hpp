@@ -15,7 +15,9 @@
 ///   half the Kinect (its direction comes from two noisy, biased joint
 ///   positions; the watch's from a calibration) and the forearm none (its
 ///   Kinect twist is unobservable).
-/// - Anchor: the Kinect shoulder, as in K W A.
+/// - Anchor: the Kinect shoulder, as in K W A. Wrist: the chain's end,
+///   pulled towards the Kinect's own wrist position by wrist_kinect_weight
+///   while elbow and wrist are Tracked (cross-faded like the bones).
 ///
 /// Corrections (DriftCorrection::mounting_and_heading, the default), both
 /// learned only while tracked, both first-order low-pass filters
@@ -64,6 +66,9 @@ struct FusionOptions {
   /// Kinect tracks the bone (1: the Kinect alone, 0: the watch alone, steered).
   double upper_arm_kinect_weight = 0.5;
   double forearm_kinect_weight = 0.0;
+  /// Weight of the Kinect's own wrist position against the chain's end while
+  /// the Kinect tracks elbow and wrist (their errors are independent, so they average).
+  double wrist_kinect_weight = 0.5;
 };
 
 /// A running heading-drift estimate of one watch-driven bone.
@@ -176,7 +181,9 @@ class FusedArm {
         upper_(kinect_v2::index(kinect_v2::elbow(dominant))),
         fore_(kinect_v2::index(kinect_v2::wrist(dominant))),
         upper_fusion_(options, options.upper_arm_kinect_weight),
-        fore_fusion_(options, options.forearm_kinect_weight) {}
+        fore_fusion_(options, options.forearm_kinect_weight),
+        wrist_weight_(options.wrist_kinect_weight),
+        handover_s_(options.handover_s) {}
 
   /// One frame at time t. `states` are the Kinect tracking states of every
   /// joint in this frame. Returns the fused wrist; the fused orientations of
@@ -206,8 +213,15 @@ class FusedArm {
     }
     upper_arm_ = *upper;
     forearm_ = *fore;
-    point.position = *frame.kinect_position[shoulder_] + skeleton_.bone_vector(upper_, *upper) +
-                     skeleton_.bone_vector(fore_, *fore);
+    const Eigen::Vector3d chain = *frame.kinect_position[shoulder_] + skeleton_.bone_vector(upper_, *upper) +
+                                  skeleton_.bone_vector(fore_, *fore);
+    // The Kinect's own wrist, where tracked, pulls the chain's end; while it
+    // is not, the last pull fades out over the hand-over time.
+    const bool wrist_seen = tracked(fore_) && tracked(upper_) && frame.kinect_position[fore_];
+    const double step = handover_s_ > 0 ? dt / handover_s_ : 1.0;
+    wrist_ramp_ = std::clamp(wrist_ramp_ + (wrist_seen ? step : -step), 0.0, 1.0);
+    if (wrist_seen) wrist_pull_ = *frame.kinect_position[fore_] - chain;
+    point.position = chain + wrist_weight_ * wrist_ramp_ * wrist_pull_;
     return point;
   }
 
@@ -222,6 +236,9 @@ class FusedArm {
   const Skeleton<double>& skeleton_;
   std::size_t shoulder_, upper_, fore_;
   FusedBone upper_fusion_, fore_fusion_;
+  double wrist_weight_, handover_s_;
+  double wrist_ramp_ = 0;
+  Eigen::Vector3d wrist_pull_ = Eigen::Vector3d::Zero();
   std::optional<Nanoseconds> last_;
   Quaterniond upper_arm_ = Quaterniond::Identity(), forearm_ = Quaterniond::Identity();
 };
