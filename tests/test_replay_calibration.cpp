@@ -1,5 +1,6 @@
-// Replay beyond the pose calibration: sessions without a Kinect (a log of
-// `presentpostures receive`) and automatic calibration against the Kinect.
+// Replay beyond the paper: sessions without a Kinect (a log of
+// `presentpostures receive`), automatic calibration against the Kinect, and
+// the fused setup against the paper's three.
 
 #include <catch2/catch.hpp>
 #include <filesystem>
@@ -146,4 +147,44 @@ TEST_CASE("replay --calibration auto recovers the watch offsets from motion", "[
     }
   }
   std::filesystem::remove(path);
+}
+
+TEST_CASE("fused traces the board better than K, K W and K W A (tuning seeds)", "[replay][fusion]") {
+  // FusionOptions' defaults were chosen on seeds 101-103 (setting 1) and
+  // 201-203 (setting 2); fused won on both metrics on five of those six.
+  // This guards two of them; README "Fused setup" has fresh seeds, where it
+  // does not always win.
+  for (const auto& [seed, setting] : {std::pair<std::uint64_t, int>{102, 1}, {202, 2}}) {
+    sim::SimulationOptions options;
+    options.seed = seed;
+    options.setting = setting;
+    const std::string path = temp_path("fused_" + std::to_string(seed) + ".xdf");
+    {
+      sim::Simulator simulator(options);
+      io::SessionLogWriter log(path, "simulated host clock");
+      simulator.run(log, [](Nanoseconds, const Eigen::Vector3d&) {});
+      log.close();
+    }
+    pipeline::ReplayOptions replay_options;
+    replay_options.setups = {Setup::K, Setup::KW, Setup::KWA, Setup::fused};
+    pipeline::Replay replay(path, replay_options);
+    replay.prepare();
+    replay.run([](const pipeline::ReplayFrame&) {});
+    // Mean over the large rectangle and circle, as in README's table.
+    std::vector<double> fit(4, 0), coverage(4, 0);
+    for (std::size_t s = 0; s < 4; ++s)
+      for (const auto& [shape, entry] : replay.table()[s]) {
+        if (shape != BoardShapeId::large_rectangle && shape != BoardShapeId::large_circle) continue;
+        REQUIRE(entry.metrics);
+        fit[s] += entry.metrics->shape_fit.mean / 2;
+        coverage[s] += entry.metrics->shape_coverage.mean / 2;
+      }
+    for (std::size_t s = 0; s < 3; ++s) {
+      INFO("seed " << seed << ", setup " << to_string(replay_options.setups[s]) << ": fit " << fit[s]
+                   << " vs fused " << fit[3] << ", coverage " << coverage[s] << " vs fused " << coverage[3]);
+      CHECK(fit[3] < fit[s]);
+      CHECK(coverage[3] < coverage[s]);
+    }
+    std::filesystem::remove(path);
+  }
 }
