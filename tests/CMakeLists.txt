@@ -41,8 +41,8 @@ presentpostures_add_test(test_smartwatch_udp test_smartwatch_udp.cpp)
 find_package(Threads REQUIRED)
 presentpostures_add_test(test_udp_receiver test_udp_receiver.cpp LIBS Threads::Threads)
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
-  # send -> listen over loopback, clean stops, malformed input exits 2 (cli/send_listen.sh).
-  foreach(mode roundtrip signals malformed)
+  # send -> listen over loopback, clean stops, malformed input exits 2, receive -> replay (cli/send_listen.sh).
+  foreach(mode roundtrip signals malformed replay)
     add_test(NAME cli_send_listen_${mode}
              COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/send_listen.sh $<TARGET_FILE:presentpostures_cli>
                      ${PRESENTPOSTURES_TEST_DATA_DIR}/android_rotvec_digit0.csv ${mode})

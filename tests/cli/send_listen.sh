@@ -3,6 +3,7 @@
 #   send_listen.sh CLI ANDROID_CSV roundtrip   send a real Android stream as two sensors, listen, compare
 #   send_listen.sh CLI ANDROID_CSV signals     listen stops cleanly on SIGTERM, SIGINT and --duration-s
 #   send_listen.sh CLI ANDROID_CSV malformed   malformed PACKETS.csv and options exit 2 naming the position
+#   send_listen.sh CLI ANDROID_CSV replay      receive a session log, replay it (watch-only: orientations)
 set -euo pipefail
 cli=$1
 android=$2
@@ -20,11 +21,11 @@ fail() {
   exit 1
 }
 
-# Starts listen on a free loopback port; sets listen_pid and port.
+# Starts listen (or another receiving COMMAND) on a free loopback port; sets listen_pid and port.
 start_listen() {
   local name=$1
   shift
-  "$cli" listen --bind 127.0.0.1 --port 0 "$@" >"$work/$name.out" 2>"$work/$name.err" &
+  "$cli" "${COMMAND:-listen}" --bind 127.0.0.1 --port 0 "$@" >"$work/$name.out" 2>"$work/$name.err" &
   listen_pid=$!
   port=
   for _ in $(seq 100); do
@@ -44,13 +45,14 @@ finish_listen() {
   grep -q '^presentpostures: stopped after' "$work/$name.err" || fail "listen ($name) printed no summary"
 }
 
+# Sensor 0 and 1 both carry the recording; timestamps relative to its first row.
+awk -F, 'NR == 1 { print "sensor_id,timestamp_ms,w,x,y,z"; next }
+         { if (t0 == "") t0 = $2; for (s = 0; s < 2; ++s) print s "," ($2 - t0) "," $4 "," $5 "," $6 "," $7 }' \
+  "$android" >"$work/packets.csv"
+rows=$(($(wc -l <"$work/packets.csv") - 1))
+
 case "$mode" in
 roundtrip)
-  # Sensor 0 and 1 both carry the recording; timestamps relative to its first row.
-  awk -F, 'NR == 1 { print "sensor_id,timestamp_ms,w,x,y,z"; next }
-           { if (t0 == "") t0 = $2; for (s = 0; s < 2; ++s) print s "," ($2 - t0) "," $4 "," $5 "," $6 "," $7 }' \
-    "$android" >"$work/packets.csv"
-  rows=$(($(wc -l <"$work/packets.csv") - 1))
   start_listen roundtrip
   "$cli" send "$work/packets.csv" --to "127.0.0.1:$port" --speed 10 2>"$work/send.err" || fail "send failed"
   grep -q "sent $rows of $rows packets" "$work/send.err" || fail "send did not send $rows packets"
@@ -111,8 +113,30 @@ malformed)
   expect_rc2 "--speed: must be a positive number" send "$work/good.csv" --to 127.0.0.1:9 --speed 0
   expect_rc2 "not an IPv4 address: '127.0.0'" listen --bind 127.0.0 --port 0 --duration-s 0.1
   ;;
+replay)
+  # What `receive` records (watches only: no Kinect, no bone assignment) replays into orientations.
+  COMMAND=receive start_listen receive -o "$work/session.xdf"
+  "$cli" send "$work/packets.csv" --to "127.0.0.1:$port" --speed 10 2>"$work/send.err" || fail "send failed"
+  sleep 0.5
+  kill -INT "$listen_pid"
+  wait "$listen_pid" || fail "receive exited with $?"
+  listen_pid=
+  "$cli" replay "$work/session.xdf" --out "$work/replay" >"$work/replay.out" 2>"$work/replay.err" ||
+    fail "replay of the received log failed: $(cat "$work/replay.err")"
+  grep -q "watch-only session: 2 watches" "$work/replay.out" || fail "replay did not report a watch-only session"
+  grep -q '"watch_only": true' "$work/replay/report.json" || fail "report.json lacks watch_only"
+  for sensor in 0 1; do
+    file="$work/replay/orientation_127.0.0.1-$sensor.csv"
+    [ "$(head -1 "$file")" = "t_ms,w,x,y,z" ] || fail "bad header in $file"
+    # Unit quaternions on the grid inside the samples (sent at 10x: 0.5 s of receive time, ~50 frames).
+    awk -F, 'NR > 1 && $2 != "nan" { n++; q = $2 * $2 + $3 * $3 + $4 * $4 + $5 * $5
+               if (q < 0.999999 || q > 1.000001) { print "not unit at line " NR; exit 1 } }
+             END { if (n < 40) { print "only " n " frames"; exit 1 } }' "$file" || fail "orientations in $file"
+  done
+  ls "$work/replay"/trace_*.csv >/dev/null 2>&1 && fail "a watch-only replay wrote traces"
+  ;;
 *)
-  echo "usage: send_listen.sh CLI ANDROID_CSV roundtrip|signals|malformed" >&2
+  echo "usage: send_listen.sh CLI ANDROID_CSV roundtrip|signals|malformed|replay" >&2
   exit 2
   ;;
 esac
