@@ -434,11 +434,12 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
   set_invalid(0, inside_begin, FrameStatus::before_first);
 
   const std::int64_t max_gap = gap.max_gap ? gap.max_gap->count() : std::numeric_limits<std::int64_t>::max();
-  enum Kind : std::uint8_t { interpolated, exact, too_far };
+  // Bit flags; an exact sample time inside a gap is still that sample.
+  constexpr std::uint8_t exact = 1, too_far = 2;
   Block staged[blocks];
   for (Block& block : staged) block.clear();
   std::size_t left[batch];  // index of the sample at or before each frame
-  Kind kind[batch];
+  std::uint8_t kind[batch];
   detail::HemisphereChain<Scalar> chain;
   auto cursor = grid.cursor(first_frame + static_cast<std::int64_t>(inside_begin));
   // First sample with time > t_k; inside, 1 <= n < sample_count.
@@ -448,28 +449,36 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
     const int count = static_cast<int>(std::min<std::size_t>(batch, inside_end - base));
     // Phase 1: merge walk of frames and samples, every frame staged (no
     // branch on its kind; exact and too_far lanes are overwritten below).
-    for (int i = 0; i < count; ++i, cursor.next()) {
-      const std::int64_t t = cursor.time().count();
-      detail::advance_bracket(times, sample_count, n, t);
-      const std::int64_t t0 = times[n - 1].count();
-      const std::int64_t span = times[n].count() - t0;
-      PRESENTPOSTURES_ASSERT(span > 0, "resample_channel: sample times must increase");
-      detail::set_lane(staged[i / lanes], i % lanes, samples[n - 1], samples[n], t - t0, span);
-      left[i] = n - 1;
-      kind[i] = t == t0 ? exact : span > max_gap ? too_far : interpolated;
-    }
-    for (int block = 0; block * lanes < count; ++block) detail::slerp_block(staged[block]);
-    // Phase 2: statuses, exact samples, hemisphere continuity, stores.
-    for (int i = 0; i < count; ++i) {
-      const std::size_t frame = (base + static_cast<std::size_t>(i)) * out_stride;
-      if (kind[i] == too_far) {
-        status[frame] = FrameStatus::gap;
-        out[frame] = nan;
-        continue;
+    for (int first = 0; first < count; first += lanes) {
+      Block& block = staged[first / lanes];
+      const int used = std::min(lanes, count - first);
+      for (int lane = 0; lane < used; ++lane, cursor.next()) {
+        const std::int64_t t = cursor.time().count();
+        detail::advance_bracket(times, sample_count, n, t);
+        const std::int64_t t0 = times[n - 1].count();
+        const std::int64_t span = times[n].count() - t0;
+        PRESENTPOSTURES_ASSERT(span > 0, "resample_channel: sample times must increase");
+        detail::set_lane(block, lane, samples[n - 1], samples[n], t - t0, span);
+        left[first + lane] = n - 1;
+        kind[first + lane] = static_cast<std::uint8_t>((t == t0) | ((span > max_gap) << 1));
       }
-      status[frame] = FrameStatus::valid;
-      out[frame] =
-          chain.next(kind[i] == exact ? samples[left[i]] : detail::lane_result(staged[i / lanes], i % lanes));
+      detail::slerp_block(block);
+    }
+    // Phase 2: statuses, exact samples, hemisphere continuity, stores.
+    for (int first = 0; first < count; first += lanes) {
+      const Block& block = staged[first / lanes];
+      const int used = std::min(lanes, count - first);
+      for (int lane = 0; lane < used; ++lane) {
+        const int i = first + lane;
+        const std::size_t frame = (base + static_cast<std::size_t>(i)) * out_stride;
+        if (kind[i] == too_far) {
+          status[frame] = FrameStatus::gap;
+          out[frame] = nan;
+          continue;
+        }
+        status[frame] = FrameStatus::valid;
+        out[frame] = chain.next(kind[i] & exact ? samples[left[i]] : detail::lane_result(block, lane));
+      }
     }
   }
 
