@@ -275,6 +275,11 @@ void set_lane(SlerpBlock<Scalar>& block, int lane, const Quaternion<Scalar>& a, 
 }
 
 template <class Scalar>
+Quaternion<Scalar> lane_input_a(const SlerpBlock<Scalar>& block, int lane) {
+  return Quaternion<Scalar>(block.aw(lane), block.ax(lane), block.ay(lane), block.az(lane));
+}
+
+template <class Scalar>
 Quaternion<Scalar> lane_result(const SlerpBlock<Scalar>& block, int lane) {
   return Quaternion<Scalar>(block.qw(lane), block.qx(lane), block.qy(lane), block.qz(lane));
 }
@@ -438,7 +443,6 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
   constexpr std::uint8_t exact = 1, too_far = 2;
   Block staged[blocks];
   for (Block& block : staged) block.clear();
-  std::size_t left[batch];  // index of the sample at or before each frame
   std::uint8_t kind[batch];
   detail::HemisphereChain<Scalar> chain;
   auto cursor = grid.cursor(first_frame + static_cast<std::int64_t>(inside_begin));
@@ -459,7 +463,6 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
         const std::int64_t span = times[n].count() - t0;
         PRESENTPOSTURES_ASSERT(span > 0, "resample_channel: sample times must increase");
         detail::set_lane(block, lane, samples[n - 1], samples[n], t - t0, span);
-        left[first + lane] = n - 1;
         kind[first + lane] = static_cast<std::uint8_t>((t == t0) | ((span > max_gap) << 1));
       }
       detail::slerp_block(block);
@@ -477,7 +480,9 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
           continue;
         }
         status[frame] = FrameStatus::valid;
-        out[frame] = chain.next(kind[i] & exact ? samples[left[i]] : detail::lane_result(block, lane));
+        // An exact frame is its lane's input a, samples[n - 1] bit for bit.
+        out[frame] = chain.next(kind[i] & exact ? detail::lane_input_a(block, lane)
+                                                : detail::lane_result(block, lane));
       }
     }
   }
