@@ -5,6 +5,8 @@
 // Bounds were measured on these seeds (see the comments); the seeds of the
 // setting-2 comparison were not used to tune the simulator.
 
+#include <unistd.h>
+
 #include <catch2/catch.hpp>
 #include <filesystem>
 #include <fstream>
@@ -207,7 +209,8 @@ TEST_CASE("replay's streamed Table I equals the batch metrics of the kept trace"
   options.seed = 41;
   options.setting = 2;
   options.duration_s = 300;  // long enough for the large shapes' fit quantiles to leave the exact mode
-  const std::string path = temp_path("table_" + std::to_string(options.seed) + ".xdf");
+  // Per process: another build running this test at the same time must not share the file.
+  const std::string path = temp_path("table_" + std::to_string(::getpid()) + ".xdf");
   simulate(options, path);
   pipeline::Replay r(path, {});
   const Replayed out = replay(r);
