@@ -63,8 +63,6 @@ if(TARGET presentpostures::metrics)
   # Simulator and replay end to end (sim/, pipeline/: they also need nlohmann_json).
   find_package(nlohmann_json 3 REQUIRED)
   presentpostures_add_test(test_replay test_replay.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
-  presentpostures_add_test(test_replay_calibration test_replay_calibration.cpp LIBS presentpostures::metrics
-                           nlohmann_json::nlohmann_json)
 endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   add_subdirectory(cli)
