@@ -24,6 +24,7 @@
 
 #include <unistd.h>
 
+#include <cctype>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -207,11 +208,20 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
   return out;
 }
 
+/// orientation_<sensor>.csv; the sensor's source comes from the log, so only [A-Za-z0-9._-] reach the name.
+std::string orientation_file_name(const std::string& identity) {
+  std::string name = "orientation_" + identity + ".csv";
+  for (char& c : name)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != '-') c = '_';
+  return name;
+}
+
 /// A session without a Kinect body: each watch's own orientation on the grid, and the clocks.
 void write_watch_only(pipeline::Replay& replay, const ReplayCommandOptions& options) {
   std::vector<std::unique_ptr<std::ofstream>> files;
   for (const auto& watch : replay.watches()) {
-    files.push_back(std::make_unique<std::ofstream>(options.out + "/orientation_" + watch.identity + ".csv"));
+    files.push_back(
+        std::make_unique<std::ofstream>(options.out + "/" + orientation_file_name(watch.identity)));
     *files.back() << "t_ms,w,x,y,z\n";
   }
   char line[160];
@@ -235,7 +245,7 @@ void write_watch_only(pipeline::Replay& replay, const ReplayCommandOptions& opti
     watches.push_back({{"sensor", watch.identity},
                        {"packets", watch.packets},
                        {"clock", clock_json(watch.clock)},
-                       {"orientation_file", "orientation_" + watch.identity + ".csv"}});
+                       {"orientation_file", orientation_file_name(watch.identity)}});
   const nlohmann::json report = {
       {"input", options.input},
       {"watch_only", true},
