@@ -71,6 +71,14 @@ struct FusionOptions {
   double wrist_kinect_weight = 0.5;
 };
 
+namespace detail {
+/// A cross-fade weight moved towards 1 (on) or 0 by dt / handover_s, within [0, 1].
+inline double crossfade(double weight, bool on, double dt, double handover_s) {
+  const double step = handover_s > 0 ? dt / handover_s : 1.0;
+  return std::clamp(weight + (on ? step : -step), 0.0, 1.0);
+}
+}  // namespace detail
+
 /// A running heading-drift estimate of one watch-driven bone.
 class HeadingCorrection {
  public:
@@ -150,8 +158,7 @@ class FusedBone {
       heading_.update(dt, *kinect, mounting ? mounting_.correct(*watch) : *watch);
       if (mounting) mounting_.update(dt, *kinect * Eigen::Vector3d::UnitY(), heading_.correct(*watch));
     }
-    const double step = options_.handover_s > 0 ? dt / options_.handover_s : 1.0;
-    ramp_ = std::clamp(ramp_ + (tracked ? step : -step), 0.0, 1.0);
+    ramp_ = detail::crossfade(ramp_, tracked, dt, options_.handover_s);
     if (!watch) ramp_ = 1;
     if (!kinect) ramp_ = 0;
     if (!watch) return kinect;
@@ -218,8 +225,7 @@ class FusedArm {
     // The Kinect's own wrist, where tracked, pulls the chain's end; while it
     // is not, the last pull fades out over the hand-over time.
     const bool wrist_seen = tracked(fore_) && tracked(upper_) && frame.kinect_position[fore_];
-    const double step = handover_s_ > 0 ? dt / handover_s_ : 1.0;
-    wrist_ramp_ = std::clamp(wrist_ramp_ + (wrist_seen ? step : -step), 0.0, 1.0);
+    wrist_ramp_ = detail::crossfade(wrist_ramp_, wrist_seen, dt, handover_s_);
     if (wrist_seen) wrist_pull_ = *frame.kinect_position[fore_] - chain;
     point.position = chain + wrist_weight_ * wrist_ramp_ * wrist_pull_;
     return point;
