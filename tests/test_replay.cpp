@@ -149,6 +149,26 @@ TEST_CASE("the simulator is deterministic: same seed, same bytes", "[sim]") {
   for (const auto& path : {a, b, c}) std::filesystem::remove(path);
 }
 
+TEST_CASE("the simulator draws its noise in an order the compiler does not choose", "[sim]") {
+  sim::Random random(11), twin(11);
+  const double first = twin.normal(), second = twin.normal(), third = twin.normal();
+  CHECK(random.normal_vector(2.0) == Eigen::Vector3d(2 * third, 2 * second, 2 * first));
+
+  // Each watch's mounting has a noise vector in it. Values from a GCC 12
+  // build (x, y, z, w, Eigen's storage order); Clang gave others before the
+  // draws were sequenced, i.e. another session for the same seed.
+  sim::SimulationOptions options;
+  options.seed = 5;
+  const sim::Simulator simulator(options);
+  const Eigen::Vector4d expected[2] = {
+      {0.038730242996174898, -0.59992150382251963, -0.044999715788567755, -0.7978528580557519},
+      {-0.030447089335452964, -0.50170408664340793, -0.016342545648885265, -0.86434883316749889}};
+  for (std::size_t w = 0; w < 2; ++w) {
+    INFO("watch " << w);
+    CHECK((simulator.watches()[w].sensor_q_bone.coeffs() - expected[w]).norm() < 1e-12);
+  }
+}
+
 TEST_CASE("the scripted presenter traces the pattern exactly", "[sim]") {
   sim::SimulationOptions options;
   options.seed = 9;

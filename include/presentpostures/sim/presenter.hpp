@@ -219,7 +219,7 @@ class ScriptedPresenter final : public Presenter {
   }
 
   static Quaterniond random_rotation(Random& random, double sigma) {
-    const Vector3 v(random.normal(0, sigma), random.normal(0, sigma), random.normal(0, sigma));
+    const Vector3 v = random.normal_vector(sigma);
     return v.norm() > 0 ? Quaterniond(Eigen::AngleAxisd(v.norm(), v.normalized())) : Quaterniond::Identity();
   }
 

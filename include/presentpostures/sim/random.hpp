@@ -5,6 +5,7 @@
 /// distributions are not, so uniform and normal variates are derived here
 /// from its raw output. The simulator's "same seed, same bytes" rests on it.
 
+#include <Eigen/Core>
 #include <cmath>
 #include <cstdint>
 #include <random>
@@ -35,6 +36,17 @@ class Random {
     return radius * std::cos(two_pi * v);
   }
   double normal(double mean, double sigma) { return mean + sigma * normal(); }
+
+  /// Three independent normal variates (mean 0), drawn in a fixed order: z,
+  /// y, then x. A constructor call `Vector3d(normal(), normal(), normal())`
+  /// leaves the order to the compiler (GCC draws z first, Clang x first), so
+  /// its sessions would differ between compilers; z first keeps GCC's.
+  Eigen::Vector3d normal_vector(double sigma) {
+    const double z = normal(0, sigma);
+    const double y = normal(0, sigma);
+    const double x = normal(0, sigma);
+    return Eigen::Vector3d(x, y, z);
+  }
 
   /// Exponential with the given mean.
   double exponential(double mean) {

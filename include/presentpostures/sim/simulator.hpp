@@ -102,7 +102,7 @@ struct WatchTruth {
 namespace detail {
 
 inline Quaterniond small_rotation(Random& random, double sigma_rad) {
-  const Vector3 v(random.normal(0, sigma_rad), random.normal(0, sigma_rad), random.normal(0, sigma_rad));
+  const Vector3 v = random.normal_vector(sigma_rad);
   return v.norm() > 0 ? Quaterniond(Eigen::AngleAxisd(v.norm(), v.normalized())) : Quaterniond::Identity();
 }
 
@@ -318,10 +318,7 @@ class Simulator {
   };
 
   void init_kinect_state(Random& random) {
-    for (auto& joint : joint_state_)
-      joint.bias = Vector3(random.normal(0, options_.kinect.position_bias_m),
-                           random.normal(0, options_.kinect.position_bias_m),
-                           random.normal(0, options_.kinect.position_bias_m));
+    for (auto& joint : joint_state_) joint.bias = random.normal_vector(options_.kinect.position_bias_m);
   }
 
   /// How far down the dominant arm joint j is: 0 not on it, 1 elbow, 2 wrist, 3 hand and beyond.
@@ -409,21 +406,16 @@ class Simulator {
         state.inferred = random.chance(1 - std::exp(-hazard_on * dt));
       if (state.inferred && !was) {
         const double magnitude = 0.03 + 0.04 * depth;
-        const Vector3 direction(random.normal(), random.normal(), random.normal());
+        const Vector3 direction = random.normal_vector(1);
         state.episode_bias = magnitude * direction.normalized() * random.uniform(0.5, 1.5);
       }
       const double keep = std::exp(-dt / model.wander_time_constant_s);
       const double wander_sigma = model.arm_wander_m * (depth > 0 ? 1.0 : 0.5) * std::sqrt(1 - keep * keep);
-      state.wander =
-          keep * state.wander + Vector3(random.normal(0, wander_sigma), random.normal(0, wander_sigma),
-                                        random.normal(0, wander_sigma));
-      Vector3 p = pose.position[j] + state.bias + state.wander +
-                  Vector3(random.normal(0, model.position_noise_m), random.normal(0, model.position_noise_m),
-                          random.normal(0, model.position_noise_m));
+      state.wander = keep * state.wander + random.normal_vector(wander_sigma);
+      Vector3 p = pose.position[j] + state.bias + state.wander + random.normal_vector(model.position_noise_m);
       if (state.inferred) {
         const double jump = 0.01 + 0.012 * depth;
-        p += state.episode_bias +
-             Vector3(random.normal(0, jump), random.normal(0, jump), random.normal(0, jump));
+        p += state.episode_bias + random.normal_vector(jump);
       }
       reported[j] = p;
       body.joints[j].position_m = {p.x(), p.y(), p.z()};
