@@ -8,15 +8,28 @@ target_compile_features(presentpostures_catch_main PUBLIC cxx_std_17)
 # Real recordings the tests read (copied into the project, see data/README.md).
 set(PRESENTPOSTURES_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
 
-# presentpostures_add_test(NAME source... [LIBS lib...]): one test program, one ctest entry.
+# presentpostures_add_test(NAME source... [LIBS lib...] [SHARDS tag...]): one test
+# program, one ctest entry; with SHARDS one entry per Catch tag (NAME_<tag>) and
+# NAME_rest for every test case without one of them, so `ctest -j` runs a slow
+# program's parts in parallel (the sanitizer build runs it 100x slower) and no
+# test case is left out.
 function(presentpostures_add_test name)
-  cmake_parse_arguments(ARG "" "" "LIBS" ${ARGN})
+  cmake_parse_arguments(ARG "" "" "LIBS;SHARDS" ${ARGN})
   add_executable(${name} ${ARG_UNPARSED_ARGUMENTS})
   target_link_libraries(${name} PRIVATE presentpostures::presentpostures presentpostures_catch_main
                                         presentpostures_strict_warnings ${ARG_LIBS})
   target_compile_definitions(${name} PRIVATE
     PRESENTPOSTURES_TEST_DATA_DIR="${PRESENTPOSTURES_TEST_DATA_DIR}")
-  add_test(NAME ${name} COMMAND ${name})
+  if(NOT ARG_SHARDS)
+    add_test(NAME ${name} COMMAND ${name})
+    return()
+  endif()
+  set(rest "")
+  foreach(tag ${ARG_SHARDS})
+    add_test(NAME ${name}_${tag} COMMAND ${name} "[${tag}]")
+    string(APPEND rest "~[${tag}]")
+  endforeach()
+  add_test(NAME ${name}_rest COMMAND ${name} "${rest}")
 endfunction()
 
 presentpostures_add_test(test_quaternion test_quaternion.cpp)
@@ -62,7 +75,8 @@ if(TARGET presentpostures::metrics)
   presentpostures_add_test(test_bvh_presenter test_bvh_presenter.cpp LIBS presentpostures::metrics)
   # Simulator and replay end to end (sim/, pipeline/: they also need nlohmann_json).
   find_package(nlohmann_json 3 REQUIRED)
-  presentpostures_add_test(test_replay test_replay.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
+  presentpostures_add_test(test_replay test_replay.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json
+                           SHARDS fusion auto_calibration setting2 table1)
 endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   add_subdirectory(cli)

@@ -90,16 +90,12 @@ struct Keraal {
   // Vicon: 17 targets x (x y z then four quaternion numbers), mm, Z up.
   std::vector<std::vector<double>> vicon = read_rows("keraal_G3_vicon_ELK_P1T1.txt", 17 * 7);
 
-  static constexpr int kElbowLeft = 5, kWristLeft = 6;
+  static constexpr int kWristLeft = 6;
   static constexpr int kLeftForearm = 1, kChest = 4, kLeftShoulder = 8;
 
   Quaterniond kinect_orientation(std::size_t frame, int joint) const {
     const double* c = &kinect[frame][static_cast<std::size_t>(joint) * 7 + 3];
     return from_wxyz(c[0], c[1], c[2], c[3]);
-  }
-  Eigen::Vector3d kinect_position(std::size_t frame, int joint) const {
-    const double* c = &kinect[frame][static_cast<std::size_t>(joint) * 7];
-    return {c[0], c[1], c[2]};
   }
   Quaterniond vicon_orientation(std::size_t frame, int target, bool scalar_last = true) const {
     const double* c = &vicon[frame][static_cast<std::size_t>(target) * 7 + 3];

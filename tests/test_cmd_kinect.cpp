@@ -101,7 +101,8 @@ TEST_CASE("kinect KERAAL: trace with forward kinematics, BVH, summary") {
     REQUIRE(rows[i].size() == 8);
     CHECK(rows[i][1] == "2");
     double error = 0;
-    for (int c = 0; c < 3; ++c) error += std::pow(std::stod(rows[i][2 + c]) - std::stod(rows[i][5 + c]), 2);
+    for (std::size_t c = 0; c < 3; ++c)
+      error += std::pow(std::stod(rows[i][2 + c]) - std::stod(rows[i][5 + c]), 2);
     errors.push_back(std::sqrt(error));
   }
   std::sort(errors.begin(), errors.end());

@@ -249,7 +249,7 @@ TEST_CASE("replay recovers calibration, clocks and the wrist path (setting 1)", 
   std::filesystem::remove(path);
 }
 
-TEST_CASE("setting 2: K W traces the board better than K (the paper's result)", "[replay]") {
+TEST_CASE("setting 2: K W traces the board better than K (the paper's result)", "[replay][setting2]") {
   // Seeds 31-33 were not used while building the simulator.
   for (const std::uint64_t seed : {31u, 32u, 33u}) {
     sim::SimulationOptions options;
@@ -269,7 +269,7 @@ TEST_CASE("setting 2: K W traces the board better than K (the paper's result)", 
   }
 }
 
-TEST_CASE("replay's streamed Table I equals the batch metrics of the kept trace", "[replay]") {
+TEST_CASE("replay's streamed Table I equals the batch metrics of the kept trace", "[replay][table1]") {
   sim::SimulationOptions options;
   options.seed = 41;
   options.setting = 2;

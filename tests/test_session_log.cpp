@@ -74,7 +74,7 @@ Session synthetic_session(std::uint32_t seed) {
           auto& joint = b.joints[j];
           joint.position_m = {u(rng), u(rng), 1.5 + u(rng)};
           joint.orientation_wxyz = {u(rng), u(rng), u(rng), u(rng)};
-          joint.tracking_state = static_cast<std::uint8_t>((i + j) % 3);
+          joint.tracking_state = static_cast<std::uint8_t>((static_cast<std::size_t>(i) + j) % 3);
         }
         s.bodies.push_back(b);
       }

@@ -161,8 +161,9 @@ Written write_reference_file(const std::string& name, std::uint32_t seed) {
   double t = 1000.0;
   for (int i = 0; i < 400; ++i) {
     t += 0.001 + 0.0001 * (i % 7);
-    std::vector<double> v{uniform(rng), uniform(rng),
-                          i < static_cast<int>(specials.size()) ? specials[i] : uniform(rng)};
+    std::vector<double> v{
+        uniform(rng), uniform(rng),
+        i < static_cast<int>(specials.size()) ? specials[static_cast<std::size_t>(i)] : uniform(rng)};
     writer.push_sample(d64, t, v);
     auto& e = w.streams[d64 - 1];
     e.timestamps.push_back(t);
