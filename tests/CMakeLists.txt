@@ -11,7 +11,7 @@ set(PRESENTPOSTURES_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
 # presentpostures_add_test(NAME source... [LIBS lib...] [SHARDS tag...]): one test
 # program, one ctest entry; with SHARDS one entry per Catch tag (NAME_<tag>) and
 # NAME_rest for every test case without one of them, so `ctest -j` runs a slow
-# program's parts in parallel (the sanitizer build runs it 100x slower) and no
+# program's parts in parallel (the sanitizer build runs test_replay over 100x slower) and no
 # test case is left out.
 function(presentpostures_add_test name)
   cmake_parse_arguments(ARG "" "" "LIBS;SHARDS" ${ARGN})
