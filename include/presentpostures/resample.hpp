@@ -416,8 +416,8 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
                       std::size_t out_stride = 1) {
   using Block = detail::SlerpBlock<Scalar>;
   constexpr int lanes = Block::lanes;
-  // Frames are staged several blocks ahead of the kernel, so its vector loads
-  // never wait on the scalar stores that filled them.
+  // A batch of several kernel blocks: the kernel runs on each block as soon
+  // as it is staged, the output pass after the whole batch.
   constexpr int blocks = 4;
   constexpr int batch = blocks * lanes;
   const Quaternion<Scalar> nan = detail::nan_quaternion<Scalar>();
