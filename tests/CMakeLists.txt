@@ -8,16 +8,25 @@ target_compile_features(presentpostures_catch_main PUBLIC cxx_std_17)
 # Real recordings the tests read (copied into the project, see data/README.md).
 set(PRESENTPOSTURES_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
 
-# presentpostures_add_test(NAME source... [LIBS lib...] [SHARDS tag...]): one test
+# Extra compile options for the test programs marked SLOW (whole simulated sessions, many
+# random solves). CI's sanitizer build passes -O1: at -O0 with ASan + UBSan test_replay ran
+# 266 s, at -O1 30 s, for about 80 s more compile time (README, "Build time").
+set(PRESENTPOSTURES_SLOW_TEST_FLAGS "" CACHE STRING "Compile options for the slow test programs")
+
+# presentpostures_add_test(NAME source... [SLOW] [LIBS lib...] [SHARDS tag...]): one test
 # program, one ctest entry; with SHARDS one entry per Catch tag (NAME_<tag>) and
 # NAME_rest for every test case without one of them, so `ctest -j` runs a slow
 # program's parts in parallel (the sanitizer build runs test_replay over 100x slower) and no
-# test case is left out.
+# test case is left out. SLOW adds PRESENTPOSTURES_SLOW_TEST_FLAGS.
 function(presentpostures_add_test name)
-  cmake_parse_arguments(ARG "" "" "LIBS;SHARDS" ${ARGN})
+  cmake_parse_arguments(ARG "SLOW" "" "LIBS;SHARDS" ${ARGN})
   add_executable(${name} ${ARG_UNPARSED_ARGUMENTS})
   target_link_libraries(${name} PRIVATE presentpostures::presentpostures presentpostures_catch_main
                                         presentpostures_strict_warnings ${ARG_LIBS})
+  if(ARG_SLOW)
+    separate_arguments(slow_flags UNIX_COMMAND "${PRESENTPOSTURES_SLOW_TEST_FLAGS}")
+    target_compile_options(${name} PRIVATE ${slow_flags})
+  endif()
   target_compile_definitions(${name} PRIVATE
     PRESENTPOSTURES_TEST_DATA_DIR="${PRESENTPOSTURES_TEST_DATA_DIR}")
   if(NOT ARG_SHARDS)
@@ -34,7 +43,7 @@ endfunction()
 
 presentpostures_add_test(test_quaternion test_quaternion.cpp)
 presentpostures_add_test(test_calibration test_calibration.cpp)
-presentpostures_add_test(test_auto_calibration test_auto_calibration.cpp)
+presentpostures_add_test(test_auto_calibration test_auto_calibration.cpp SLOW)
 presentpostures_add_test(test_csv test_csv.cpp)
 presentpostures_add_test(test_skeleton test_skeleton.cpp)
 presentpostures_add_test(test_kinect_v2 test_kinect_v2.cpp)
@@ -75,7 +84,7 @@ if(TARGET presentpostures::metrics)
   presentpostures_add_test(test_bvh_presenter test_bvh_presenter.cpp LIBS presentpostures::metrics)
   # Simulator and replay end to end (sim/, pipeline/: they also need nlohmann_json).
   find_package(nlohmann_json 3 REQUIRED)
-  presentpostures_add_test(test_replay test_replay.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json
+  presentpostures_add_test(test_replay test_replay.cpp SLOW LIBS presentpostures::metrics nlohmann_json::nlohmann_json
                            SHARDS fusion auto_calibration setting2 table1)
 endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)

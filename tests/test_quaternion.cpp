@@ -143,6 +143,73 @@ TEMPLATE_TEST_CASE("slerp matches a long double reference at every edge", "[quat
   CHECK(angular_distance(slerp(a, b, TestType(1)), b) < tolerance * 4);
 }
 
+TEMPLATE_TEST_CASE("rotation_between is Eigen's FromTwoVectors, and exact at opposite directions",
+                   "[quaternion]", float, double) {
+  using Scalar = TestType;
+  using Q = Quaternion<Scalar>;
+  using V = Eigen::Matrix<Scalar, 3, 1>;
+  std::mt19937_64 rng(29);
+  std::normal_distribution<double> normal;
+  std::uniform_real_distribution<double> unit_interval(0, 1);
+  const auto random_vector = [&] {
+    const Eigen::Vector3d v(normal(rng), normal(rng), normal(rng));
+    return V(v.cast<Scalar>() * Scalar(std::pow(10.0, 4.0 * unit_interval(rng) - 2.0)));
+  };
+  // The doc comment's promise: a miss of a few epsilon in the opposite-direction branch, and of a few
+  // epsilon / (1 + c) in Eigen's formula elsewhere. Norm and image are measured in long double.
+  const Scalar epsilon = std::numeric_limits<Scalar>::epsilon();
+  std::size_t opposite_count = 0;
+  const auto check_maps = [&](const V& from, const V& to) {
+    const Q q = rotation_between(from, to);
+    const Eigen::Matrix<long double, 3, 1> from_l = from.template cast<long double>().normalized();
+    const Eigen::Matrix<long double, 3, 1> to_l = to.template cast<long double>().normalized();
+    const long double c = from_l.dot(to_l);
+    const bool opposite =
+        from.normalized().dot(to.normalized()) < Scalar(-1) + Eigen::NumTraits<Scalar>::dummy_precision();
+    const long double bound = (opposite ? 1 : 1 / (1 + c)) * 16 * epsilon;
+    const QuaternionL q_l = to_long(q);
+    CHECK(std::abs(q_l.norm() - 1) < bound);
+    CHECK(q.w() >= Scalar(0));
+    const long double miss = (q_l.normalized() * from_l - to_l).norm();
+    CHECK(miss < bound);
+    opposite_count += opposite;
+    return opposite ? miss : 0.0L;
+  };
+  // Away from opposite directions: Eigen's result, bit for bit.
+  std::size_t compared = 0;
+  for (int i = 0; i < 20000; ++i) {
+    const V from = random_vector();
+    const V to = random_vector();
+    if (from.normalized().dot(to.normalized()) < Scalar(-1) + Eigen::NumTraits<Scalar>::dummy_precision())
+      continue;
+    CHECK(rotation_between(from, to).coeffs() == Q::FromTwoVectors(from, to).coeffs());
+    check_maps(from, to);
+    ++compared;
+  }
+  CHECK(compared > 19000);
+  CHECK(rotation_angle(rotation_between(V(1, 2, 3), V(2, 4, 6))) <
+        4 * std::numeric_limits<Scalar>::epsilon());
+
+  // Opposite and nearly opposite: `to` is -from turned by delta about a perpendicular axis.
+  long double worst = 0;
+  for (int i = 0; i < 20000; ++i) {
+    const V from = random_vector();
+    const V axis = detail::unit_perpendicular(V(from.normalized()));
+    const auto delta =
+        static_cast<Scalar>(i % 10 == 0 ? 0.0 : std::pow(10.0, -1.0 - 15.0 * unit_interval(rng)));
+    const V to = Eigen::AngleAxis<Scalar>(delta, axis) * V(-from * Scalar(1 + 3 * unit_interval(rng)));
+    worst = std::max(worst, check_maps(from, to));
+  }
+  for (int axis = 0; axis < 3; ++axis) {
+    const V unit = V::Unit(axis);
+    worst = std::max(worst, check_maps(unit, V(-unit)));
+    CHECK(rotation_angle(rotation_between(unit, V(-unit))) == Approx(M_PI));
+  }
+  // Eigen's SVD branch misses by up to about sqrt(epsilon) here.
+  CHECK(worst < 16 * epsilon);
+  CHECK(opposite_count > 5000);
+}
+
 TEST_CASE("hemisphere alignment keeps the rotation and picks the near sign", "[quaternion]") {
   const Quaterniond reference(Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitX()));
   const Quaterniond far(-reference.coeffs());

@@ -413,19 +413,16 @@ void solve_bone_axis(const AutoCalibrationSamples<Scalar>& samples,
           samples.earth_q_sensor[i].conjugate() * x.conjugate() * samples.world_q_bone[i];
     const auto average = average_orientations(sensor_q_bone_samples, samples.weight);
     PRESENTPOSTURES_ASSERT(average.has_value(), "auto_calibrate: inputs were checked");
-    return Quaternion<Scalar>(Quaternion<Scalar>::FromTwoVectors(average->mean * axis, u) * average->mean)
-        .normalized();
+    return Quaternion<Scalar>(rotation_between(average->mean * axis, u) * average->mean).normalized();
   };
   quality.initial = residual_of<Scalar>(samples, world_q_earth, bone_from(world_q_earth, sensor_axis), &axis);
 
   // Gauss-Newton on r_i = d_i - R(X) R(B_i) u: X <- exp(dx) X, u <- exp(T dt) u, T spanning u's tangent
   // plane.
   for (std::size_t iteration = 0; iteration < options.max_iterations; ++iteration) {
-    Matrix3 basis = Matrix3::Identity();
-    basis.col(0) = sensor_axis;
-    const Eigen::HouseholderQR<Matrix3> qr(basis);
-    const Matrix3 q = qr.householderQ();
-    const Eigen::Matrix<Scalar, 3, 2> tangent = q.template rightCols<2>();
+    Eigen::Matrix<Scalar, 3, 2> tangent;
+    tangent.col(0) = unit_perpendicular(sensor_axis);
+    tangent.col(1) = sensor_axis.cross(tangent.col(0));
     Eigen::Matrix<Scalar, 5, 5> normal = Eigen::Matrix<Scalar, 5, 5>::Zero();
     Eigen::Matrix<Scalar, 5, 1> gradient = Eigen::Matrix<Scalar, 5, 1>::Zero();
     for (std::size_t i = 0; i < n; ++i) {
@@ -500,7 +497,10 @@ void solve_auto_calibration(const AutoCalibrationSamples<Scalar>& samples,
   }
   quality.pair_count = pairs;
   quality.motion_rad = motion;
-  const Eigen::SelfAdjointEigenSolver<Matrix3> axes(scatter);
+  // Closed form (computeDirect): only the eigenvalues' ratio is needed, and the
+  // iterative solver costs seconds of compile time per Scalar.
+  Eigen::SelfAdjointEigenSolver<Matrix3> axes;
+  axes.computeDirect(scatter, Eigen::EigenvaluesOnly);
   const Scalar largest = axes.eigenvalues()(2);
   const Scalar second = std::max(axes.eigenvalues()(1), Scalar(0));
   quality.axis_spread = largest > Scalar(0) ? std::sqrt(second / largest) : Scalar(0);

@@ -124,7 +124,7 @@ class MountingCorrection {
     const Eigen::Vector3d measured = world_q_bone.conjugate() * world_axis_reference.normalized();
     const double gain = 1 - std::exp(-dt / time_constant_s_);
     bone_axis_ = (bone_axis_ + gain * (measured - bone_axis_)).normalized();
-    bone_q_corrected_ = Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitY(), bone_axis_);
+    bone_q_corrected_ = rotation_between(Eigen::Vector3d::UnitY(), bone_axis_);
   }
 
   Quaterniond correct(const Quaterniond& world_q_bone) const {

@@ -167,6 +167,59 @@ Scalar angular_distance(const Quaternion<Scalar>& a, const Quaternion<Scalar>& b
 }
 
 namespace detail {
+/// A unit vector perpendicular to the nonzero vector v: v crossed with the
+/// coordinate axis it is least aligned with, so never a near-zero cross product.
+template <class Scalar>
+Eigen::Matrix<Scalar, 3, 1> unit_perpendicular(const Eigen::Matrix<Scalar, 3, 1>& v) {
+  Eigen::Index least_aligned = 0;
+  v.cwiseAbs().minCoeff(&least_aligned);
+  return v.cross(Eigen::Matrix<Scalar, 3, 1>::Unit(least_aligned)).normalized();
+}
+}  // namespace detail
+
+/// The shortest-arc rotation taking the direction of `from` onto the direction
+/// of `to` (both nonzero, any length), w >= 0. The same arithmetic as Eigen's
+/// Quaternion::FromTwoVectors, bit for bit, except for nearly opposite
+/// directions (dot of the unit vectors below -1 + dummy_precision). There the
+/// axis is ill-conditioned and Eigen solves a 2x3 SVD and takes the angle from
+/// the dot, which misses `to` by up to about sqrt(epsilon) rad; this turns by
+/// the angle from |v0 + v1| and |v1 - v0| (v0, v1 the unit directions) about
+/// v0 x v1 made perpendicular to v0 (or any perpendicular when that vanishes),
+/// which misses by a few epsilon. Elsewhere the miss is that of Eigen's formula,
+/// a few epsilon / (1 + c) for c the cosine of the angle between them.
+/// Why not Eigen's: that SVD, instantiated per Scalar in every translation unit
+/// that uses it, was the largest single compile-time cost in this library
+/// (README, "Build time").
+template <class DerivedFrom, class DerivedTo>
+Quaternion<typename DerivedFrom::Scalar> rotation_between(const Eigen::MatrixBase<DerivedFrom>& from,
+                                                          const Eigen::MatrixBase<DerivedTo>& to) {
+  using Scalar = typename DerivedFrom::Scalar;
+  using Vector3 = Eigen::Matrix<Scalar, 3, 1>;
+  EIGEN_STATIC_ASSERT_VECTOR_SPECIFIC_SIZE(DerivedFrom, 3);
+  EIGEN_STATIC_ASSERT_VECTOR_SPECIFIC_SIZE(DerivedTo, 3);
+  const Vector3 v0 = from.normalized();
+  const Vector3 v1 = to.normalized();
+  const Scalar c = v1.dot(v0);
+  Quaternion<Scalar> q;
+  if (c < Scalar(-1) + Eigen::NumTraits<Scalar>::dummy_precision()) {
+    Vector3 axis = v0.cross(v1);
+    axis -= axis.dot(v0) * v0;  // its rounding along v0 would tilt the image of v0
+    const Scalar axis_norm = axis.norm();
+    axis = axis_norm > std::numeric_limits<Scalar>::epsilon() ? Vector3(axis / axis_norm)
+                                                              : detail::unit_perpendicular(v0);
+    // |v0 + v1| and |v1 - v0| are 2 cos and 2 sin of the half angle, both accurate here.
+    q.w() = (v0 + v1).norm();
+    q.vec() = axis * (v1 - v0).norm();
+    q.normalize();
+    return q;
+  }
+  const Scalar s = std::sqrt((Scalar(1) + c) * Scalar(2));
+  q.vec() = v0.cross(v1) * (Scalar(1) / s);
+  q.w() = s * Scalar(0.5);
+  return q;
+}
+
+namespace detail {
 /// sin(x)/x, with its Taylor series where the quotient loses precision.
 template <class Scalar>
 Scalar sinc(Scalar x) {

@@ -239,7 +239,7 @@ Quaternion<Scalar> orientation_towards(const Quaternion<Scalar>& reference,
   const Scalar norm = direction.norm();
   if (!(norm > Scalar(1e-9))) return reference;
   const Eigen::Matrix<Scalar, 3, 1> axis = reference * Eigen::Matrix<Scalar, 3, 1>::UnitY();
-  Quaternion<Scalar> swing = Quaternion<Scalar>::FromTwoVectors(axis, direction / norm);
+  Quaternion<Scalar> swing = rotation_between(axis, direction / norm);
   return Quaternion<Scalar>((swing * reference).normalized());
 }
 

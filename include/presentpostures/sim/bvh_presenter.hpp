@@ -199,7 +199,7 @@ class BvhPresenter final : public Presenter {
     const Vector3 mean_facing =
         facing_sum.norm() > 0 ? Vector3(facing_sum.normalized()) : Vector3(Vector3::UnitZ());
     const Vector3 wanted = options.setting == 1 ? Vector3(0, 0, -1) : Vector3(1, 0, 0);
-    world_q_file_ = Quaterniond::FromTwoVectors(mean_facing, wanted).normalized();
+    world_q_file_ = rotation_between(mean_facing, wanted).normalized();
     const Vector3 mean_hips = hips_sum / static_cast<double>(poses.size());
     Vector3 anchor = mean_hips;
     anchor.y() = lowest;
@@ -208,7 +208,7 @@ class BvhPresenter final : public Presenter {
 
     // The default pose: the rest pose yawed onto frame 0's facing.
     const Vector3 facing0 = world_q_file_ * facing_of(first);
-    world_q_rest_pose_ = Quaterniond::FromTwoVectors(Vector3(0, 0, -1), facing0).normalized();
+    world_q_rest_pose_ = rotation_between(Vector3(0, 0, -1), facing0).normalized();
 
     // Bone lengths (frame 0, scaled) and the constant frame corrections.
     std::array<Vector3, kinect_v2::joint_count> p0{};
@@ -331,7 +331,8 @@ class BvhPresenter final : public Presenter {
       const Eigen::Vector2d r(p.x() - centroid.x(), p.z() - centroid.z());
       scatter += r * r.transpose();
     }
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(scatter);
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver;
+    solver.computeDirect(scatter);  // closed form for 2x2: exact enough, and cheap to compile
     const Eigen::Vector2d n2 = solver.eigenvectors().col(0);
     Vector3 normal(n2.x(), 0, n2.y());
     if (!(normal.norm() > 0.5) || !(solver.eigenvalues()(1) > 0))

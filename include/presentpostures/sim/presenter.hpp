@@ -63,7 +63,7 @@ inline double smoothstep(double s) {
 
 /// The rotation taking unit vector `from` to unit vector `to` by the shortest arc.
 inline Quaterniond swing(const Vector3& from, const Vector3& to) {
-  return Quaterniond::FromTwoVectors(from, to).normalized();
+  return rotation_between(from, to).normalized();
 }
 
 inline Quaterniond yaw(double angle) { return Quaterniond(Eigen::AngleAxisd(angle, Vector3::UnitY())); }
