@@ -414,6 +414,47 @@ TEMPLATE_TEST_CASE("axis mode ignores the reference twist about the bone", "[aut
   CHECK(worst < bound);
 }
 
+TEST_CASE("the Gauss-Newton solve: small backward error, and no answer without positive definiteness",
+          "[auto_calibration]") {
+  std::mt19937_64 rng(41);
+  std::normal_distribution<double> normal;
+  using Matrix6 = Eigen::Matrix<double, 6, 6>;
+  using Vector6 = Eigen::Matrix<double, 6, 1>;
+  using Matrix6L = Eigen::Matrix<long double, 6, 6>;
+  double worst = 0;
+  for (int trial = 0; trial < 2000; ++trial) {
+    Matrix6 m;
+    for (int i = 0; i < 36; ++i) m(i) = normal(rng);
+    // Condition numbers up to about 1e6, like nearly degenerate motion.
+    const Matrix6 a =
+        m * m.transpose() + std::pow(10.0, -4.0 * (trial % 5) / 4.0) * 1e-2 * Matrix6::Identity();
+    Vector6 b;
+    for (int i = 0; i < 6; ++i) b(i) = normal(rng);
+    const auto x = detail::solve_positive_definite<double, 6>(a, b);
+    REQUIRE(x.has_value());
+    // Backward error in long double: |A x - b| / (|A| |x|), a few epsilon for a stable solver.
+    const Matrix6L a_l = a.cast<long double>();
+    const long double residual = (a_l * x->cast<long double>() - b.cast<long double>()).norm();
+    worst = std::max(worst, static_cast<double>(residual / (a_l.norm() * x->cast<long double>().norm())));
+    // The 5x5 solve as the top-left block.
+    const auto x5 = detail::solve_positive_definite<double, 5>(a.topLeftCorner<5, 5>(), b.head<5>());
+    REQUIRE(x5.has_value());
+    CHECK((a.topLeftCorner<5, 5>() * *x5 - b.head<5>()).norm() < 1e-12 * a.norm() * x5->norm());
+  }
+  CHECK(worst < 16 * std::numeric_limits<double>::epsilon());
+
+  Matrix6 indefinite = Matrix6::Identity();
+  indefinite(4, 4) = -1;
+  CHECK_FALSE(detail::solve_positive_definite<double, 6>(indefinite, Vector6::Ones()));
+  Matrix6 singular = Matrix6::Identity();
+  singular(2, 2) = 0;
+  CHECK_FALSE(detail::solve_positive_definite<double, 6>(singular, Vector6::Ones()));
+  Matrix6 not_finite = Matrix6::Identity();
+  not_finite(3, 1) = not_finite(1, 3) = std::numeric_limits<double>::quiet_NaN();
+  CHECK_FALSE(detail::solve_positive_definite<double, 6>(not_finite, Vector6::Ones()));
+  CHECK_FALSE(detail::solve_positive_definite<double, 6>(Matrix6::Zero(), Vector6::Ones()));
+}
+
 TEST_CASE("calibration_residual agrees with a direct computation", "[auto_calibration]") {
   std::mt19937_64 rng(29);
   const Window window = random_window(rng, 25, 2 * kDeg);

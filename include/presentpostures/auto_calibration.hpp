@@ -244,6 +244,37 @@ Eigen::Matrix<Scalar, 3, 3> skew(const Vector3<Scalar>& v) {
   return m;
 }
 
+/// x with normal * x = rhs for a symmetric positive definite `normal` (the
+/// Gauss-Newton normal equations below), by Cholesky; nullopt when a pivot is
+/// not positive or not finite, i.e. the samples do not determine every
+/// parameter. Written out because Eigen's LDLT for each fixed size and Scalar
+/// cost seconds of compile time in every translation unit (README, "Build time").
+template <class Scalar, int N>
+std::optional<Eigen::Matrix<Scalar, N, 1>> solve_positive_definite(Eigen::Matrix<Scalar, N, N> normal,
+                                                                   Eigen::Matrix<Scalar, N, 1> rhs) {
+  // normal's lower triangle becomes L with L L^T = normal.
+  for (int j = 0; j < N; ++j) {
+    Scalar pivot = normal(j, j);
+    for (int k = 0; k < j; ++k) pivot -= normal(j, k) * normal(j, k);
+    if (!(pivot > Scalar(0)) || !std::isfinite(pivot)) return std::nullopt;
+    normal(j, j) = std::sqrt(pivot);
+    for (int i = j + 1; i < N; ++i) {
+      Scalar sum = normal(i, j);
+      for (int k = 0; k < j; ++k) sum -= normal(i, k) * normal(j, k);
+      normal(i, j) = sum / normal(j, j);
+    }
+  }
+  for (int i = 0; i < N; ++i) {  // L y = rhs
+    for (int k = 0; k < i; ++k) rhs(i) -= normal(i, k) * rhs(k);
+    rhs(i) /= normal(i, i);
+  }
+  for (int i = N - 1; i >= 0; --i) {  // L^T x = y
+    for (int k = i + 1; k < N; ++k) rhs(i) -= normal(k, i) * rhs(k);
+    rhs(i) /= normal(i, i);
+  }
+  return rhs;
+}
+
 /// Normalises the samples with positive weight; returns a reason when a
 /// weight or a used quaternion is unusable.
 template <class Scalar, class ReferenceRange, class SensorRange, class WeightRange>
@@ -330,8 +361,9 @@ void solve_whole_orientation(const AutoCalibrationSamples<Scalar>& samples,
       gradient.template tail<3>() += w * e;
     }
     normal.template bottomLeftCorner<3, 3>() = normal.template topRightCorner<3, 3>().transpose();
-    const Eigen::Matrix<Scalar, 6, 1> step = -normal.ldlt().solve(gradient);
-    if (!step.allFinite()) break;
+    const auto solved = solve_positive_definite<Scalar, 6>(normal, gradient);
+    if (!solved || !solved->allFinite()) break;
+    const Eigen::Matrix<Scalar, 6, 1> step = -*solved;
     const Quaternion<Scalar> next_x =
         Quaternion<Scalar>(rotation_from_vector<Scalar>(step.template head<3>()) * world_q_earth)
             .normalized();
@@ -434,8 +466,9 @@ void solve_bone_axis(const AutoCalibrationSamples<Scalar>& samples,
       normal.noalias() += samples.weight[i] * jacobian.transpose() * jacobian;
       gradient.noalias() += samples.weight[i] * jacobian.transpose() * (world_axis[i] - predicted);
     }
-    const Eigen::Matrix<Scalar, 5, 1> step = -normal.ldlt().solve(gradient);
-    if (!step.allFinite()) break;
+    const auto solved = solve_positive_definite<Scalar, 5>(normal, gradient);
+    if (!solved || !solved->allFinite()) break;
+    const Eigen::Matrix<Scalar, 5, 1> step = -*solved;
     const Matrix3 next_x =
         rotation_from_vector<Scalar>(step.template head<3>()).toRotationMatrix() * world_r_earth;
     const Vector3<Scalar> next_u =
