@@ -16,7 +16,7 @@ set(PRESENTPOSTURES_SLOW_TEST_FLAGS "" CACHE STRING "Compile options for the slo
 # presentpostures_add_test(NAME source... [SLOW] [LIBS lib...] [SHARDS tag...]): one test
 # program, one ctest entry; with SHARDS one entry per Catch tag (NAME_<tag>) and
 # NAME_rest for every test case without one of them, so `ctest -j` runs a slow
-# program's parts in parallel (the sanitizer build runs test_replay over 100x slower) and no
+# program's parts in parallel (under ASan + UBSan test_replay is the longest program) and no
 # test case is left out. SLOW adds PRESENTPOSTURES_SLOW_TEST_FLAGS.
 function(presentpostures_add_test name)
   cmake_parse_arguments(ARG "SLOW" "" "LIBS;SHARDS" ${ARGN})

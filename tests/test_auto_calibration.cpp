@@ -453,6 +453,9 @@ TEST_CASE("the Gauss-Newton solve: small backward error, and no answer without p
   not_finite(3, 1) = not_finite(1, 3) = std::numeric_limits<double>::quiet_NaN();
   CHECK_FALSE(detail::solve_positive_definite<double, 6>(not_finite, Vector6::Ones()));
   CHECK_FALSE(detail::solve_positive_definite<double, 6>(Matrix6::Zero(), Vector6::Ones()));
+  Vector6 nan_rhs = Vector6::Ones();
+  nan_rhs(5) = std::numeric_limits<double>::quiet_NaN();
+  CHECK_FALSE(detail::solve_positive_definite<double, 6>(Matrix6::Identity(), nan_rhs));
 }
 
 TEST_CASE("calibration_residual agrees with a direct computation", "[auto_calibration]") {

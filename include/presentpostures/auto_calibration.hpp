@@ -246,8 +246,8 @@ Eigen::Matrix<Scalar, 3, 3> skew(const Vector3<Scalar>& v) {
 
 /// x with normal * x = rhs for a symmetric positive definite `normal` (the
 /// Gauss-Newton normal equations below), by Cholesky; nullopt when a pivot is
-/// not positive or not finite, i.e. the samples do not determine every
-/// parameter. Written out because Eigen's LDLT for each fixed size and Scalar
+/// not positive or not finite (the samples do not determine every parameter)
+/// or x is not finite. Written out because Eigen's LDLT for each fixed size and Scalar
 /// cost seconds of compile time in every translation unit (README, "Build time").
 template <class Scalar, int N>
 std::optional<Eigen::Matrix<Scalar, N, 1>> solve_positive_definite(Eigen::Matrix<Scalar, N, N> normal,
@@ -272,6 +272,7 @@ std::optional<Eigen::Matrix<Scalar, N, 1>> solve_positive_definite(Eigen::Matrix
     for (int k = i + 1; k < N; ++k) rhs(i) -= normal(k, i) * rhs(k);
     rhs(i) /= normal(i, i);
   }
+  if (!rhs.allFinite()) return std::nullopt;
   return rhs;
 }
 
@@ -362,7 +363,7 @@ void solve_whole_orientation(const AutoCalibrationSamples<Scalar>& samples,
     }
     normal.template bottomLeftCorner<3, 3>() = normal.template topRightCorner<3, 3>().transpose();
     const auto solved = solve_positive_definite<Scalar, 6>(normal, gradient);
-    if (!solved || !solved->allFinite()) break;
+    if (!solved) break;
     const Eigen::Matrix<Scalar, 6, 1> step = -*solved;
     const Quaternion<Scalar> next_x =
         Quaternion<Scalar>(rotation_from_vector<Scalar>(step.template head<3>()) * world_q_earth)
@@ -467,7 +468,7 @@ void solve_bone_axis(const AutoCalibrationSamples<Scalar>& samples,
       gradient.noalias() += samples.weight[i] * jacobian.transpose() * (world_axis[i] - predicted);
     }
     const auto solved = solve_positive_definite<Scalar, 5>(normal, gradient);
-    if (!solved || !solved->allFinite()) break;
+    if (!solved) break;
     const Eigen::Matrix<Scalar, 5, 1> step = -*solved;
     const Matrix3 next_x =
         rotation_from_vector<Scalar>(step.template head<3>()).toRotationMatrix() * world_r_earth;
