@@ -37,6 +37,7 @@
 #include <limits>
 #include <numeric>
 #include <optional>
+#include <presentpostures/detail/resample_avx512.hpp>
 #include <presentpostures/detail/slerp_kernel.hpp>
 #include <presentpostures/error.hpp>
 #include <presentpostures/quaternion.hpp>
@@ -127,6 +128,13 @@ class FrameGrid {
     }
     std::int64_t index() const { return k_; }
     Nanoseconds time() const { return Nanoseconds(time_); }
+    /// next(), `frames` times (frames >= 0).
+    void advance(std::int64_t frames) {
+      k_ += frames;
+      const detail::int128 remainder = detail::int128(remainder_) + detail::int128(step_remainder_) * frames;
+      time_ += step_quotient_ * frames + static_cast<std::int64_t>(remainder / denominator_);
+      remainder_ = static_cast<std::int64_t>(remainder % denominator_);
+    }
     void next() {
       ++k_;
       time_ += step_quotient_;
@@ -334,6 +342,43 @@ inline void advance_bracket(const Nanoseconds* times, std::size_t count, std::si
   while (n < count && times[n].count() <= t) ++n;
 }
 
+/// The times of up to `lanes` consecutive frames of a grid. A whole number
+/// of nanoseconds per frame needs no table: t(lane) = t(0) + lane * period.
+template <int lanes>
+class BlockTimes {
+ public:
+  explicit BlockTimes(const FrameGrid& grid)
+      : step_(grid.period_denominator() == 1 ? grid.period_numerator_ns() : 0) {
+#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
+    steps_ = _mm512_mullo_epi64(_mm512_setr_epi64(0, 1, 2, 3, 4, 5, 6, 7), _mm512_set1_epi64(step_));
+#endif
+  }
+  /// The next `count` frames of cursor, which moves past them.
+  void take(FrameGrid::Cursor& cursor, int count) {
+    first_ = cursor.time().count();
+    if (step_ != 0) return cursor.advance(count);
+    for (int lane = 0; lane < count; ++lane, cursor.next()) table_[lane] = cursor.time().count();
+  }
+  std::int64_t operator[](int lane) const { return step_ != 0 ? first_ + lane * step_ : table_[lane]; }
+#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
+  /// Frames lane..lane+7. Element by element from the table: a vector load
+  /// of just-stored scalars would stall on store forwarding.
+  __m512i group(int lane) const {
+    if (step_ != 0) return _mm512_add_epi64(_mm512_set1_epi64(first_ + lane * step_), steps_);
+    const std::int64_t* t = table_ + lane;
+    return _mm512_setr_epi64(t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7]);
+  }
+#endif
+
+ private:
+  std::int64_t step_;
+  std::int64_t first_ = 0;
+  std::int64_t table_[lanes];
+#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
+  __m512i steps_;
+#endif
+};
+
 /// Output hemisphere continuity: each valid frame is put on the previous
 /// valid output frame's hemisphere. The sign test uses the dot of the
 /// unaligned (raw) frames and a running sign, which gives the same hemisphere
@@ -348,6 +393,9 @@ class HemisphereChain {
     last_raw_ = raw;
     return Quaternion<Scalar>(raw.coeffs() * sign_);
   }
+  /// The state, for code that applies the same rule to several frames at once.
+  Quaternion<Scalar>& last_raw() { return last_raw_; }
+  Scalar& sign() { return sign_; }
 
  private:
   // Zero before the first frame: its dot is 0, it keeps its sign.
@@ -449,6 +497,7 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
   // First sample with time > t_k; inside, 1 <= n < sample_count.
   std::size_t n =
       static_cast<std::size_t>(std::upper_bound(times, times + sample_count, cursor.time()) - times);
+  detail::BlockTimes<lanes> frame_time(grid);
   for (std::size_t base = inside_begin; base < inside_end; base += batch) {
     const int count = static_cast<int>(std::min<std::size_t>(batch, inside_end - base));
     // Phase 1: merge walk of frames and samples, every frame staged (no
@@ -456,8 +505,18 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
     for (int first = 0; first < count; first += lanes) {
       Block& block = staged[first / lanes];
       const int used = std::min(lanes, count - first);
-      for (int lane = 0; lane < used; ++lane, cursor.next()) {
-        const std::int64_t t = cursor.time().count();
+      frame_time.take(cursor, used);
+      for (int lane = 0; lane < used; ++lane) {
+#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
+        constexpr int group = detail::avx512::group;
+        if (lane % group == 0 && lane + group <= used &&
+            detail::avx512::stage_group(frame_time.group(lane), times, samples, sample_count, n, max_gap,
+                                        block, lane, kind + first + lane)) {
+          lane += group - 1;
+          continue;
+        }
+#endif
+        const std::int64_t t = frame_time[lane];
         detail::advance_bracket(times, sample_count, n, t);
         const std::int64_t t0 = times[n - 1].count();
         const std::int64_t span = times[n].count() - t0;
@@ -474,6 +533,15 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
       for (int lane = 0; lane < used; ++lane) {
         const int i = first + lane;
         const std::size_t frame = (base + static_cast<std::size_t>(i)) * out_stride;
+#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
+        constexpr int group = detail::avx512::Lanes<Scalar>::frames;
+        if (lane % group == 0 && lane + group <= used &&
+            detail::avx512::emit_group(block, lane, kind + i, chain.last_raw(), chain.sign(), out + frame,
+                                       status + frame, FrameStatus::valid, out_stride)) {
+          lane += group - 1;
+          continue;
+        }
+#endif
         if (kind[i] == too_far) {
           status[frame] = FrameStatus::gap;
           out[frame] = nan;

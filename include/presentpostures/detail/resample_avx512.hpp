@@ -1,0 +1,314 @@
+#pragma once
+
+/// AVX-512 staging and output for resample_channel, eight frames at a time:
+/// the bracket search, the gathering of each frame's two samples into the
+/// kernel's structure-of-arrays block, and the hemisphere pass with its
+/// stores, all in vector registers. The scalar code in resample.hpp does one
+/// frame at a time with about 60 instructions outside the kernel; these do
+/// the same work in about a third of that (README "Clocks and resampling").
+///
+/// Compiled only with AVX-512 F, DQ and VL (PRESENTPOSTURES_NATIVE on such a
+/// CPU). Every function here either does exactly what the scalar code would
+/// have done, bit for bit (same staged inputs, same kernel, same signs), or
+/// returns false without side effects so the caller does it the scalar way.
+
+#if defined(__AVX512F__) && defined(__AVX512DQ__) && defined(__AVX512VL__)
+#define PRESENTPOSTURES_RESAMPLE_AVX512 1
+
+#include <immintrin.h>
+
+#include <Eigen/Geometry>
+#include <cstddef>
+#include <cstdint>
+#include <presentpostures/detail/slerp_kernel.hpp>
+#include <presentpostures/error.hpp>
+#include <presentpostures/time.hpp>
+
+// GCC 12 warns inside its own AVX-512 intrinsics (_mm512_undefined_*, GCC
+// bug 105593), as in slerp_kernel.hpp.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+
+namespace presentpostures::detail::avx512 {
+
+/// Frames per group: one int64 vector of frame times.
+constexpr int group = 8;
+/// Sample times one group may span (two int64 vectors); a group needing
+/// more (input much denser than the grid) goes the scalar way.
+constexpr int window = 16;
+
+/// 8x8 transpose of doubles: rows[i] in, columns out in place.
+inline void transpose8(__m512d (&m)[8]) {
+  const __m512i low_pairs = _mm512_setr_epi64(0, 1, 8, 9, 4, 5, 12, 13);
+  const __m512i high_pairs = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
+  __m512d t[8], u[8];
+  for (int i = 0; i < 4; ++i) {
+    t[2 * i] = _mm512_unpacklo_pd(m[2 * i], m[2 * i + 1]);
+    t[2 * i + 1] = _mm512_unpackhi_pd(m[2 * i], m[2 * i + 1]);
+  }
+  // u[0]: column 0 of rows 0-3 | column 4 of rows 0-3; u[1]: columns 2 | 6;
+  // u[2]: 1 | 5; u[3]: 3 | 7; u[4..7] the same for rows 4-7.
+  for (int h = 0; h < 2; ++h) {
+    u[4 * h + 0] = _mm512_permutex2var_pd(t[4 * h + 0], low_pairs, t[4 * h + 2]);
+    u[4 * h + 1] = _mm512_permutex2var_pd(t[4 * h + 0], high_pairs, t[4 * h + 2]);
+    u[4 * h + 2] = _mm512_permutex2var_pd(t[4 * h + 1], low_pairs, t[4 * h + 3]);
+    u[4 * h + 3] = _mm512_permutex2var_pd(t[4 * h + 1], high_pairs, t[4 * h + 3]);
+  }
+  constexpr int column_of_u[4][2] = {{0, 4}, {2, 6}, {1, 5}, {3, 7}};
+  for (int k = 0; k < 4; ++k) {
+    m[column_of_u[k][0]] = _mm512_shuffle_f64x2(u[k], u[k + 4], _MM_SHUFFLE(1, 0, 1, 0));
+    m[column_of_u[k][1]] = _mm512_shuffle_f64x2(u[k], u[k + 4], _MM_SHUFFLE(3, 2, 3, 2));
+  }
+}
+
+/// 8x8 transpose of floats.
+inline void transpose8(__m256 (&m)[8]) {
+  __m256 t[8], u[8];
+  for (int i = 0; i < 4; ++i) {
+    t[2 * i] = _mm256_unpacklo_ps(m[2 * i], m[2 * i + 1]);
+    t[2 * i + 1] = _mm256_unpackhi_ps(m[2 * i], m[2 * i + 1]);
+  }
+  // u[4h + k]: column k | column k + 4 of rows 4h..4h+3.
+  for (int h = 0; h < 2; ++h) {
+    u[4 * h + 0] = _mm256_shuffle_ps(t[4 * h + 0], t[4 * h + 2], _MM_SHUFFLE(1, 0, 1, 0));
+    u[4 * h + 1] = _mm256_shuffle_ps(t[4 * h + 0], t[4 * h + 2], _MM_SHUFFLE(3, 2, 3, 2));
+    u[4 * h + 2] = _mm256_shuffle_ps(t[4 * h + 1], t[4 * h + 3], _MM_SHUFFLE(1, 0, 1, 0));
+    u[4 * h + 3] = _mm256_shuffle_ps(t[4 * h + 1], t[4 * h + 3], _MM_SHUFFLE(3, 2, 3, 2));
+  }
+  for (int k = 0; k < 4; ++k) {
+    m[k] = _mm256_permute2f128_ps(u[k], u[k + 4], 0x20);
+    m[k + 4] = _mm256_permute2f128_ps(u[k], u[k + 4], 0x31);
+  }
+}
+
+/// One row per frame: its two samples, in Eigen's storage order (x, y, z, w).
+inline __m512d load_pair(const Eigen::Quaternion<double>* first) {
+  return _mm512_loadu_pd(first->coeffs().data());
+}
+inline __m256 load_pair(const Eigen::Quaternion<float>* first) {
+  return _mm256_loadu_ps(first->coeffs().data());
+}
+inline void store_lanes(double* to, __m512d v) { _mm512_storeu_pd(to, v); }
+inline void store_lanes(float* to, __m256 v) { _mm256_storeu_ps(to, v); }
+inline void store_lanes(double* to, __m512i integers) { _mm512_storeu_pd(to, _mm512_cvtepi64_pd(integers)); }
+inline void store_lanes(float* to, __m512i integers) { _mm256_storeu_ps(to, _mm512_cvtepi64_ps(integers)); }
+
+/// Stages the frames with times t (eight int64) into lanes lane..lane+7 of
+/// block and their kinds (bit 0: exactly at a sample, bit 1: bracket longer
+/// than max_gap) into kind[0..7], as set_lane and resample_channel's scalar
+/// walk would. n is the first sample with time > the previous frame's time
+/// (times[n - 1] <= t[0], n >= 1); on success it is the last frame's
+/// bracket end. False, and nothing written, when the group's brackets do not
+/// fit in the window of samples from n - 1.
+template <class Scalar>
+EIGEN_ALWAYS_INLINE bool stage_group(__m512i t, const Nanoseconds* times,
+                                     const Eigen::Quaternion<Scalar>* samples, std::size_t sample_count,
+                                     std::size_t& n, std::int64_t max_gap, SlerpBlock<Scalar>& block,
+                                     int lane, std::uint8_t* kind) {
+  const std::size_t base = n - 1;
+  if (base + window > sample_count) return false;
+  const __m512i window_low = _mm512_loadu_si512(static_cast<const void*>(times + base));
+  const __m512i window_high = _mm512_loadu_si512(static_cast<const void*>(times + base + 8));
+  // Samples of the window at or before each frame time (times[base] always
+  // is), counted in four independent sums.
+  const __m512i one = _mm512_set1_epi64(1);
+  __m512i partial[4] = {one, _mm512_setzero_si512(), _mm512_setzero_si512(), _mm512_setzero_si512()};
+  for (int j = 1; j < window; ++j) {
+    const __mmask8 counted = _mm512_cmpge_epi64_mask(t, _mm512_set1_epi64(times[base + j].count()));
+    partial[j % 4] = _mm512_mask_add_epi64(partial[j % 4], counted, partial[j % 4], one);
+  }
+  const __m512i at_or_before =
+      _mm512_add_epi64(_mm512_add_epi64(partial[0], partial[1]), _mm512_add_epi64(partial[2], partial[3]));
+  if (_mm512_cmpeq_epi64_mask(at_or_before, _mm512_set1_epi64(window)) != 0) return false;
+  const __m512i t0 = _mm512_permutex2var_epi64(window_low, _mm512_sub_epi64(at_or_before, one), window_high);
+  const __m512i t1 = _mm512_permutex2var_epi64(window_low, at_or_before, window_high);
+  const __m512i numerator = _mm512_sub_epi64(t, t0);
+  const __m512i span = _mm512_sub_epi64(t1, t0);
+  PRESENTPOSTURES_ASSERT(_mm512_cmple_epi64_mask(span, _mm512_setzero_si512()) == 0,
+                         "resample_channel: sample times must increase");
+
+  alignas(64) std::int64_t bracket[group];
+  _mm512_store_si512(bracket, at_or_before);
+  using Row = decltype(load_pair(samples));
+  Row rows[group];
+  for (int i = 0; i < group; ++i)
+    rows[i] = load_pair(samples + base + static_cast<std::size_t>(bracket[i]) - 1);
+  transpose8(rows);
+  Scalar* const columns[8] = {block.ax.data(), block.ay.data(), block.az.data(), block.aw.data(),
+                              block.bx.data(), block.by.data(), block.bz.data(), block.bw.data()};
+  for (int k = 0; k < 8; ++k) store_lanes(columns[k] + lane, rows[k]);
+  store_lanes(block.t_numerator.data() + lane, numerator);
+  store_lanes(block.t_denominator.data() + lane, span);
+
+  const __mmask8 exact = _mm512_cmpeq_epi64_mask(numerator, _mm512_setzero_si512());
+  const __mmask8 too_far = _mm512_cmpgt_epi64_mask(span, _mm512_set1_epi64(max_gap));
+  const __m512i kinds = _mm512_or_si512(_mm512_maskz_mov_epi64(exact, one),
+                                        _mm512_maskz_mov_epi64(too_far, _mm512_set1_epi64(2)));
+  _mm_storel_epi64(reinterpret_cast<__m128i*>(kind), _mm512_cvtepi64_epi8(kinds));
+  n = base + static_cast<std::size_t>(bracket[group - 1]);
+  return true;
+}
+
+/// One vector of frames of one Scalar (eight doubles or sixteen floats) and
+/// the operations the output pass needs.
+template <class Scalar>
+struct Lanes;
+
+template <>
+struct Lanes<double> {
+  static constexpr int frames = 8;
+  using Vector = __m512d;
+  using Mask = __mmask8;
+  static Vector load(const double* from) { return _mm512_loadu_pd(from); }
+  static Vector load_broadcast(double x) { return _mm512_set1_pd(x); }
+  static void store(double* to, Vector v) { _mm512_storeu_pd(to, v); }
+  /// Bit i of the result: kind[i] & bit.
+  static Mask kind_bits(const std::uint8_t* kind, std::uint8_t bit) {
+    const __m512i kinds = _mm512_cvtepu8_epi64(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(kind)));
+    return _mm512_test_epi64_mask(kinds, _mm512_set1_epi64(bit));
+  }
+  static Vector blend(Mask take_second, Vector first, Vector second) {
+    return _mm512_mask_blend_pd(take_second, first, second);
+  }
+  /// (previous's last lane, v[0], ..., v[6]): each lane's predecessor.
+  static Vector shift_in(Vector v, Vector previous) {
+    return _mm512_permutex2var_pd(v, _mm512_setr_epi64(15, 0, 1, 2, 3, 4, 5, 6), previous);
+  }
+  static Vector multiply_add(Vector a, Vector b, Vector c) { return _mm512_fmadd_pd(a, b, c); }
+  static Vector multiply(Vector a, Vector b) { return _mm512_mul_pd(a, b); }
+  static Mask negative(Vector v) { return _mm512_cmp_pd_mask(v, _mm512_setzero_pd(), _CMP_LT_OQ); }
+  static Mask near_zero(Vector v, double bound) {
+    return _mm512_cmp_pd_mask(_mm512_abs_pd(v), _mm512_set1_pd(bound), _CMP_LT_OQ);
+  }
+  /// Sign bit flipped in the selected lanes: exactly x * -1, zeros included.
+  static Vector flip_sign(Vector v, Mask which) {
+    return _mm512_mask_xor_pd(v, which, v, _mm512_set1_pd(-0.0));
+  }
+  /// Columns x, y, z, w of eight frames to eight quaternions (x, y, z, w).
+  static void store_quaternions(const Vector (&xyzw)[4], Eigen::Quaternion<double>* out, std::size_t stride) {
+    const __m512i even = _mm512_setr_epi64(0, 1, 8, 9, 2, 3, 10, 11);
+    const __m512i odd = _mm512_setr_epi64(4, 5, 12, 13, 6, 7, 14, 15);
+    const __m512d xy_low = _mm512_unpacklo_pd(xyzw[0], xyzw[1]),
+                  xy_high = _mm512_unpackhi_pd(xyzw[0], xyzw[1]);
+    const __m512d zw_low = _mm512_unpacklo_pd(xyzw[2], xyzw[3]),
+                  zw_high = _mm512_unpackhi_pd(xyzw[2], xyzw[3]);
+    // Frames (0, 2), (4, 6), (1, 3), (5, 7).
+    const __m512d pairs[4] = {
+        _mm512_permutex2var_pd(xy_low, even, zw_low), _mm512_permutex2var_pd(xy_low, odd, zw_low),
+        _mm512_permutex2var_pd(xy_high, even, zw_high), _mm512_permutex2var_pd(xy_high, odd, zw_high)};
+    constexpr int first_frame[4] = {0, 4, 1, 5};
+    for (int p = 0; p < 4; ++p) {
+      _mm256_storeu_pd(out[static_cast<std::size_t>(first_frame[p]) * stride].coeffs().data(),
+                       _mm512_castpd512_pd256(pairs[p]));
+      _mm256_storeu_pd(out[static_cast<std::size_t>(first_frame[p] + 2) * stride].coeffs().data(),
+                       _mm512_extractf64x4_pd(pairs[p], 1));
+    }
+  }
+};
+
+template <>
+struct Lanes<float> {
+  static constexpr int frames = 16;
+  using Vector = __m512;
+  using Mask = __mmask16;
+  static Vector load(const float* from) { return _mm512_loadu_ps(from); }
+  static Vector load_broadcast(float x) { return _mm512_set1_ps(x); }
+  static void store(float* to, Vector v) { _mm512_storeu_ps(to, v); }
+  static Mask kind_bits(const std::uint8_t* kind, std::uint8_t bit) {
+    const __m512i kinds = _mm512_cvtepu8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(kind)));
+    return _mm512_test_epi32_mask(kinds, _mm512_set1_epi32(bit));
+  }
+  static Vector blend(Mask take_second, Vector first, Vector second) {
+    return _mm512_mask_blend_ps(take_second, first, second);
+  }
+  static Vector shift_in(Vector v, Vector previous) {
+    return _mm512_permutex2var_ps(v, _mm512_setr_epi32(31, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14),
+                                  previous);
+  }
+  static Vector multiply_add(Vector a, Vector b, Vector c) { return _mm512_fmadd_ps(a, b, c); }
+  static Vector multiply(Vector a, Vector b) { return _mm512_mul_ps(a, b); }
+  static Mask negative(Vector v) { return _mm512_cmp_ps_mask(v, _mm512_setzero_ps(), _CMP_LT_OQ); }
+  static Mask near_zero(Vector v, float bound) {
+    return _mm512_cmp_ps_mask(_mm512_abs_ps(v), _mm512_set1_ps(bound), _CMP_LT_OQ);
+  }
+  static Vector flip_sign(Vector v, Mask which) {
+    return _mm512_mask_xor_ps(v, which, v, _mm512_set1_ps(-0.0f));
+  }
+  /// Columns x, y, z, w of sixteen frames to sixteen quaternions.
+  static void store_quaternions(const Vector (&xyzw)[4], Eigen::Quaternion<float>* out, std::size_t stride) {
+    const __m512 xy_low = _mm512_unpacklo_ps(xyzw[0], xyzw[1]),
+                 xy_high = _mm512_unpackhi_ps(xyzw[0], xyzw[1]);
+    const __m512 zw_low = _mm512_unpacklo_ps(xyzw[2], xyzw[3]),
+                 zw_high = _mm512_unpackhi_ps(xyzw[2], xyzw[3]);
+    // Vector p holds frames p, p + 4, p + 8, p + 12 (one per 128-bit lane).
+    const __m512 frames_of[4] = {_mm512_shuffle_ps(xy_low, zw_low, _MM_SHUFFLE(1, 0, 1, 0)),
+                                 _mm512_shuffle_ps(xy_low, zw_low, _MM_SHUFFLE(3, 2, 3, 2)),
+                                 _mm512_shuffle_ps(xy_high, zw_high, _MM_SHUFFLE(1, 0, 1, 0)),
+                                 _mm512_shuffle_ps(xy_high, zw_high, _MM_SHUFFLE(3, 2, 3, 2))};
+    for (int p = 0; p < 4; ++p) {
+      _mm_storeu_ps(out[static_cast<std::size_t>(p) * stride].coeffs().data(),
+                    _mm512_castps512_ps128(frames_of[p]));
+      _mm_storeu_ps(out[static_cast<std::size_t>(p + 4) * stride].coeffs().data(),
+                    _mm512_extractf32x4_ps(frames_of[p], 1));
+      _mm_storeu_ps(out[static_cast<std::size_t>(p + 8) * stride].coeffs().data(),
+                    _mm512_extractf32x4_ps(frames_of[p], 2));
+      _mm_storeu_ps(out[static_cast<std::size_t>(p + 12) * stride].coeffs().data(),
+                    _mm512_extractf32x4_ps(frames_of[p], 3));
+    }
+  }
+};
+
+/// The output pass of resample_channel for Lanes<Scalar>::frames lanes of
+/// block from `lane` on: exact frames take their input a, every frame goes on
+/// the previous output frame's hemisphere (HemisphereChain's rule: flip the
+/// running sign when the dot of consecutive raw frames is negative; last_raw
+/// and sign are its state, updated), then out[i * stride] and
+/// status[i * stride] = valid. False, and nothing written, when a lane is a
+/// gap frame or a dot is too close to zero for its sign to be certain (the
+/// scalar dot may round it differently): the caller then runs
+/// HemisphereChain itself.
+template <class Scalar, class Status>
+EIGEN_ALWAYS_INLINE bool emit_group(const SlerpBlock<Scalar>& block, int lane, const std::uint8_t* kind,
+                                    Eigen::Quaternion<Scalar>& last_raw, Scalar& sign,
+                                    Eigen::Quaternion<Scalar>* out, Status* status, Status valid,
+                                    std::size_t stride) {
+  using L = Lanes<Scalar>;
+  constexpr int frames = L::frames;
+  if (L::kind_bits(kind, 2) != 0) return false;
+  const typename L::Mask exact = L::kind_bits(kind, 1);
+  const Scalar* const results[4] = {block.qx.data(), block.qy.data(), block.qz.data(), block.qw.data()};
+  const Scalar* const inputs[4] = {block.ax.data(), block.ay.data(), block.az.data(), block.aw.data()};
+  typename L::Vector raw[4], previous[4];
+  for (int c = 0; c < 4; ++c) {
+    raw[c] = L::blend(exact, L::load(results[c] + lane), L::load(inputs[c] + lane));
+    previous[c] = L::shift_in(raw[c], L::load_broadcast(last_raw.coeffs()[c]));
+  }
+  typename L::Vector dot = L::multiply(raw[0], previous[0]);
+  for (int c = 1; c < 4; ++c) dot = L::multiply_add(raw[c], previous[c], dot);
+  // Rounding moves a dot of unit quaternions by a few epsilon at most.
+  if (L::near_zero(dot, Scalar(1e-3)) != 0) return false;
+  constexpr unsigned all = (1u << frames) - 1;
+  unsigned flips = L::negative(dot);  // bit i: the sign changes at frame i
+  for (int shift = 1; shift < frames; shift *= 2) flips ^= flips << shift;  // odd number of changes up to i
+  const unsigned negated = (flips ^ (sign < Scalar(0) ? all : 0u)) & all;
+  alignas(64) Scalar last[4][frames];
+  for (int c = 0; c < 4; ++c) L::store(last[c], raw[c]);
+  last_raw = Eigen::Quaternion<Scalar>(last[3][frames - 1], last[0][frames - 1], last[1][frames - 1],
+                                       last[2][frames - 1]);
+  sign = (negated >> (frames - 1)) & 1u ? Scalar(-1) : Scalar(1);
+  for (int c = 0; c < 4; ++c) raw[c] = L::flip_sign(raw[c], static_cast<typename L::Mask>(negated));
+  L::store_quaternions(raw, out, stride);
+  for (std::size_t i = 0; i < frames; ++i) status[i * stride] = valid;
+  return true;
+}
+
+}  // namespace presentpostures::detail::avx512
+
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic pop
+#endif
+
+#endif
