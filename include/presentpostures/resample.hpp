@@ -131,8 +131,10 @@ class FrameGrid {
     /// next(), `frames` times (frames >= 0).
     void advance(std::int64_t frames) {
       k_ += frames;
+      time_ += step_quotient_ * frames;
+      if (step_remainder_ == 0) return;  // the remainder stays; no division
       const detail::int128 remainder = detail::int128(remainder_) + detail::int128(step_remainder_) * frames;
-      time_ += step_quotient_ * frames + static_cast<std::int64_t>(remainder / denominator_);
+      time_ += static_cast<std::int64_t>(remainder / denominator_);
       remainder_ = static_cast<std::int64_t>(remainder % denominator_);
     }
     void next() {
@@ -510,8 +512,8 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
 #ifdef PRESENTPOSTURES_RESAMPLE_AVX512
         constexpr int group = detail::avx512::group;
         if (lane % group == 0 && lane + group <= used &&
-            detail::avx512::stage_group(frame_time.group(lane), times, samples, sample_count, n, max_gap,
-                                        block, lane, kind + first + lane)) {
+            detail::avx512::stage_group(frame_time.group(lane), frame_time[lane + group - 1], times, samples,
+                                        sample_count, n, max_gap, block, lane, kind + first + lane)) {
           lane += group - 1;
           continue;
         }

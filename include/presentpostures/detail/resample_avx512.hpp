@@ -96,15 +96,16 @@ inline void store_lanes(float* to, __m256 v) { _mm256_storeu_ps(to, v); }
 inline void store_lanes(double* to, __m512i integers) { _mm512_storeu_pd(to, _mm512_cvtepi64_pd(integers)); }
 inline void store_lanes(float* to, __m512i integers) { _mm256_storeu_ps(to, _mm512_cvtepi64_ps(integers)); }
 
-/// Stages the frames with times t (eight int64) into lanes lane..lane+7 of
-/// block and their kinds (bit 0: exactly at a sample, bit 1: bracket longer
-/// than max_gap) into kind[0..7], as set_lane and resample_channel's scalar
-/// walk would. n is the first sample with time > the previous frame's time
-/// (times[n - 1] <= t[0], n >= 1); on success it is the last frame's
-/// bracket end. False, and nothing written, when the group's brackets do not
-/// fit in the window of samples from n - 1.
+/// Stages the frames with times t (eight int64; the last also as
+/// last_time) into lanes lane..lane+7 of block and their kinds (bit 0:
+/// exactly at a sample, bit 1: bracket longer than max_gap) into
+/// kind[0..7], as set_lane and resample_channel's scalar walk would. n is
+/// the first sample with time > the previous frame's time (times[n - 1] <=
+/// t[0], n >= 1); on success it is the last frame's bracket end. False, and
+/// nothing written, when the group's brackets do not fit in the window of
+/// samples from n - 1.
 template <class Scalar>
-EIGEN_ALWAYS_INLINE bool stage_group(__m512i t, const Nanoseconds* times,
+EIGEN_ALWAYS_INLINE bool stage_group(__m512i t, std::int64_t last_time, const Nanoseconds* times,
                                      const Eigen::Quaternion<Scalar>* samples, std::size_t sample_count,
                                      std::size_t& n, std::int64_t max_gap, SlerpBlock<Scalar>& block,
                                      int lane, std::uint8_t* kind) {
@@ -112,6 +113,12 @@ EIGEN_ALWAYS_INLINE bool stage_group(__m512i t, const Nanoseconds* times,
   if (base + window > sample_count) return false;
   const __m512i window_low = _mm512_loadu_si512(static_cast<const void*>(times + base));
   const __m512i window_high = _mm512_loadu_si512(static_cast<const void*>(times + base + 8));
+  // The next group's window starts from the last frame's bracket: counted by
+  // one popcount, so that the chain from group to group stays short.
+  const __m512i last = _mm512_set1_epi64(last_time);
+  const unsigned last_count = static_cast<unsigned>(__builtin_popcount(_mm512_kunpackb(
+      _mm512_cmple_epi64_mask(window_high, last), _mm512_cmple_epi64_mask(window_low, last))));
+  if (last_count == window) return false;
   // Samples of the window at or before each frame time (times[base] always
   // is), counted in four independent sums.
   const __m512i one = _mm512_set1_epi64(1);
@@ -122,7 +129,6 @@ EIGEN_ALWAYS_INLINE bool stage_group(__m512i t, const Nanoseconds* times,
   }
   const __m512i at_or_before =
       _mm512_add_epi64(_mm512_add_epi64(partial[0], partial[1]), _mm512_add_epi64(partial[2], partial[3]));
-  if (_mm512_cmpeq_epi64_mask(at_or_before, _mm512_set1_epi64(window)) != 0) return false;
   const __m512i t0 = _mm512_permutex2var_epi64(window_low, _mm512_sub_epi64(at_or_before, one), window_high);
   const __m512i t1 = _mm512_permutex2var_epi64(window_low, at_or_before, window_high);
   const __m512i numerator = _mm512_sub_epi64(t, t0);
@@ -148,7 +154,7 @@ EIGEN_ALWAYS_INLINE bool stage_group(__m512i t, const Nanoseconds* times,
   const __m512i kinds = _mm512_or_si512(_mm512_maskz_mov_epi64(exact, one),
                                         _mm512_maskz_mov_epi64(too_far, _mm512_set1_epi64(2)));
   _mm_storel_epi64(reinterpret_cast<__m128i*>(kind), _mm512_cvtepi64_epi8(kinds));
-  n = base + static_cast<std::size_t>(bracket[group - 1]);
+  n = base + last_count;
   return true;
 }
 
