@@ -239,6 +239,16 @@ TEST_CASE("eq. (5): grid times are exact, also for rational frame times", "[resa
     for (int i = 0; i < 10'000; ++i, cursor.next()) {
       REQUIRE(cursor.time() == grid_oracle(start, numerator, denominator, cursor.index()));
     }
+    // advance(n) is n times next().
+    for (const std::int64_t n :
+         {std::int64_t(0), std::int64_t(1), std::int64_t(7), std::int64_t(64), std::int64_t(1'000'003)}) {
+      auto jumped = grid.cursor(-3);
+      jumped.advance(n);
+      REQUIRE(jumped.index() == n - 3);
+      CHECK(jumped.time() == grid_oracle(start, numerator, denominator, n - 3));
+      jumped.next();
+      CHECK(jumped.time() == grid_oracle(start, numerator, denominator, n - 2));
+    }
     auto far = grid.cursor(107'999'000);
     for (int i = 0; i < 2000; ++i) far.next();
     CHECK(far.time() == grid_oracle(start, numerator, denominator, 108'001'000));
@@ -368,6 +378,91 @@ TEMPLATE_TEST_CASE("streaming and batch give bit-identical frames, multi-rate an
       }
     }
     CHECK(valid > 100);
+  }
+}
+
+// With PRESENTPOSTURES_NATIVE on an AVX-512 machine, resample_channel stages
+// and emits frames a vector at a time and falls back to one frame at a time
+// for dense input, gap frames and hemisphere tests too close to call; the
+// streaming resampler always goes one frame at a time. These streams force
+// each fallback next to the vector path, and the two must agree bit for bit.
+TEMPLATE_TEST_CASE("batch and streaming agree bit for bit where the vector path falls back", "[resample]",
+                   double, float) {
+  using Scalar = TestType;
+  std::mt19937_64 rng(2024);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  struct Scenario {
+    const char* name;
+    RandomStream stream;
+    FrameGrid grid;
+    GapPolicy gap;
+  };
+  std::vector<Scenario> scenarios;
+  // Dense bursts (400 Hz) inside a 50 Hz stream onto 60 Hz: the sample
+  // window of a group of frames overflows in the bursts only.
+  {
+    RandomStream s;
+    Quaterniond q = random_unit(rng);
+    Nanoseconds t(5'000'000);
+    for (int i = 0; i < 3000; ++i) {
+      s.times.push_back(t);
+      s.samples.push_back(q);
+      q = perturbed(q, 0.2 * unit(rng), rng);
+      const bool burst = (i / 200) % 2 == 1;
+      t += Nanoseconds(static_cast<std::int64_t>((burst ? 2.5e6 : 2e7) * (0.7 + 0.6 * unit(rng))));
+    }
+    scenarios.push_back({"dense bursts", s, FrameGrid(Nanoseconds(0), Nanoseconds(16'666'667)),
+                         GapPolicy::interpolate_always()});
+  }
+  // Gaps: 8x dropouts, marked beyond 45 ms, on a rational 60 Hz grid.
+  scenarios.push_back({"gaps, rational grid", random_stream(rng, Nanoseconds(3'000'000), 50.0, 3000, 0.4),
+                       FrameGrid::from_rate(Nanoseconds(0), 60), GapPolicy::invalid_beyond(45ms)});
+  // Half turns: samples on the grid, each a quarter period (90 degrees in
+  // 4-D) from the last, so consecutive output frames have dot 0 exactly or
+  // within rounding; every few frames a small step instead.
+  {
+    RandomStream s;
+    const Quaterniond base = random_unit(rng);
+    for (int i = 0; i < 2000; ++i) {
+      s.times.push_back(Nanoseconds(10'000'000) * i);
+      const double angle = (i % 5 == 4 ? 0.3 : 3.14159265358979323846) * i;
+      s.samples.push_back(base * Quaterniond(Eigen::AngleAxisd(angle, Eigen::Vector3d::UnitZ())));
+    }
+    scenarios.push_back(
+        {"half turns, exact hits", s, FrameGrid(Nanoseconds(0), 10ms), GapPolicy::interpolate_always()});
+    scenarios.push_back(
+        {"half turns between", s, FrameGrid(Nanoseconds(4'000'000), 5ms), GapPolicy::interpolate_always()});
+  }
+  for (const Scenario& scenario : scenarios) {
+    INFO(scenario.name);
+    std::vector<OrientationSeries<Scalar>> series{to_series<Scalar>(scenario.stream)};
+    const ResampledFrames<Scalar> batch = resample(scenario.grid, series, 0, scenario.gap);
+    typename StreamingResampler<Scalar>::Options options;
+    options.gap = scenario.gap;
+    StreamingResampler<Scalar> streaming(scenario.grid, 1, options);
+    std::vector<Frame<Scalar>> frames;
+    Frame<Scalar> frame;
+    for (std::size_t i = 0; i < scenario.stream.times.size(); ++i) {
+      REQUIRE(streaming.push(0, scenario.stream.times[i], cast<Scalar>(scenario.stream.samples[i])) ==
+              SampleStatus::accepted);
+      while (streaming.pull(frame)) frames.push_back(frame);
+    }
+    streaming.close_all();
+    while (streaming.pull(frame)) frames.push_back(frame);
+    REQUIRE(frames.size() == batch.frame_count);
+    std::size_t valid = 0, gaps = 0, mismatches = 0;
+    for (std::size_t i = 0; i < frames.size(); ++i) {
+      REQUIRE(frames[i].status[0] == batch.status_at(i, 0));
+      if (frames[i].status[0] == FrameStatus::gap) ++gaps;
+      if (frames[i].status[0] != FrameStatus::valid) continue;
+      ++valid;
+      if (!same_bits(frames[i].q[0], batch.at(i, 0))) ++mismatches;
+      if (i > 0 && batch.status_at(i - 1, 0) == FrameStatus::valid)
+        CHECK(batch.at(i, 0).coeffs().dot(batch.at(i - 1, 0).coeffs()) >= Scalar(0));
+    }
+    CHECK(mismatches == 0);
+    CHECK(valid > 1000);
+    if (scenario.gap.max_gap) CHECK(gaps > 10);
   }
 }
 

@@ -42,6 +42,7 @@
 #include <presentpostures/error.hpp>
 #include <presentpostures/quaternion.hpp>
 #include <presentpostures/time.hpp>
+#include <type_traits>
 #include <vector>
 
 namespace presentpostures {
@@ -500,6 +501,20 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
   std::size_t n =
       static_cast<std::size_t>(std::upper_bound(times, times + sample_count, cursor.time()) - times);
   detail::BlockTimes<lanes> frame_time(grid);
+#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
+  const auto stage_frames_avx512 = [&](int lane, Block& block, std::uint8_t* lane_kind) {
+    constexpr int eight = detail::avx512::group;
+    if constexpr (std::is_same_v<Scalar, double>) {
+      return detail::avx512::stage_frames(frame_time.group(lane), frame_time[lane + eight - 1], times,
+                                          samples, sample_count, n, max_gap, block, lane, lane_kind);
+    } else {
+      const __m512i t[2] = {frame_time.group(lane), frame_time.group(lane + eight)};
+      const std::int64_t last_time[2] = {frame_time[lane + eight - 1], frame_time[lane + 2 * eight - 1]};
+      return detail::avx512::stage_frames(t, last_time, times, samples, sample_count, n, max_gap, block, lane,
+                                          lane_kind);
+    }
+  };
+#endif
   for (std::size_t base = inside_begin; base < inside_end; base += batch) {
     const int count = static_cast<int>(std::min<std::size_t>(batch, inside_end - base));
     // Phase 1: merge walk of frames and samples, every frame staged (no
@@ -510,12 +525,13 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
       frame_time.take(cursor, used);
       for (int lane = 0; lane < used; ++lane) {
 #ifdef PRESENTPOSTURES_RESAMPLE_AVX512
-        constexpr int group = detail::avx512::group;
-        if (lane % group == 0 && lane + group <= used &&
-            detail::avx512::stage_group(frame_time.group(lane), frame_time[lane + group - 1], times, samples,
-                                        sample_count, n, max_gap, block, lane, kind + first + lane)) {
-          lane += group - 1;
-          continue;
+        constexpr int group = detail::avx512::Lanes<Scalar>::frames;
+        if (lane % group == 0 && lane + group <= used) {
+          const int done = stage_frames_avx512(lane, block, kind + first + lane);
+          if (done > 0) {
+            lane += done - 1;
+            continue;
+          }
         }
 #endif
         const std::int64_t t = frame_time[lane];

@@ -18,11 +18,13 @@
 #include <immintrin.h>
 
 #include <Eigen/Geometry>
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <presentpostures/detail/slerp_kernel.hpp>
 #include <presentpostures/error.hpp>
 #include <presentpostures/time.hpp>
+#include <type_traits>
 
 // GCC 12 warns inside its own AVX-512 intrinsics (_mm512_undefined_*, GCC
 // bug 105593), as in slerp_kernel.hpp.
@@ -84,31 +86,46 @@ inline void transpose8(__m256 (&m)[8]) {
   }
 }
 
-/// One row per frame: its two samples, in Eigen's storage order (x, y, z, w).
-inline __m512d load_pair(const Eigen::Quaternion<double>* first) {
-  return _mm512_loadu_pd(first->coeffs().data());
+/// Two 8x8 transposes of floats at once: row i holds row i of the first
+/// matrix in its low half and of the second in its high half; column k comes
+/// out the same way.
+inline void transpose8_pairs(__m512 (&m)[8]) {
+  __m512 t[8], u[8];
+  for (int i = 0; i < 4; ++i) {
+    t[2 * i] = _mm512_unpacklo_ps(m[2 * i], m[2 * i + 1]);
+    t[2 * i + 1] = _mm512_unpackhi_ps(m[2 * i], m[2 * i + 1]);
+  }
+  // As in transpose8 (float), per 256-bit half.
+  for (int h = 0; h < 2; ++h) {
+    u[4 * h + 0] = _mm512_shuffle_ps(t[4 * h + 0], t[4 * h + 2], _MM_SHUFFLE(1, 0, 1, 0));
+    u[4 * h + 1] = _mm512_shuffle_ps(t[4 * h + 0], t[4 * h + 2], _MM_SHUFFLE(3, 2, 3, 2));
+    u[4 * h + 2] = _mm512_shuffle_ps(t[4 * h + 1], t[4 * h + 3], _MM_SHUFFLE(1, 0, 1, 0));
+    u[4 * h + 3] = _mm512_shuffle_ps(t[4 * h + 1], t[4 * h + 3], _MM_SHUFFLE(3, 2, 3, 2));
+  }
+  // The 128-bit lanes of each half: (u_k lane 0, u_k+4 lane 0) and (lane 1, lane 1).
+  const __m512i first = _mm512_setr_epi32(0, 1, 2, 3, 16, 17, 18, 19, 8, 9, 10, 11, 24, 25, 26, 27);
+  const __m512i second = _mm512_setr_epi32(4, 5, 6, 7, 20, 21, 22, 23, 12, 13, 14, 15, 28, 29, 30, 31);
+  for (int k = 0; k < 4; ++k) {
+    m[k] = _mm512_permutex2var_ps(u[k], first, u[k + 4]);
+    m[k + 4] = _mm512_permutex2var_ps(u[k], second, u[k + 4]);
+  }
 }
-inline __m256 load_pair(const Eigen::Quaternion<float>* first) {
-  return _mm256_loadu_ps(first->coeffs().data());
-}
-inline void store_lanes(double* to, __m512d v) { _mm512_storeu_pd(to, v); }
-inline void store_lanes(float* to, __m256 v) { _mm256_storeu_ps(to, v); }
-inline void store_lanes(double* to, __m512i integers) { _mm512_storeu_pd(to, _mm512_cvtepi64_pd(integers)); }
-inline void store_lanes(float* to, __m512i integers) { _mm256_storeu_ps(to, _mm512_cvtepi64_ps(integers)); }
 
-/// Stages the frames with times t (eight int64; the last also as
-/// last_time) into lanes lane..lane+7 of block and their kinds (bit 0:
-/// exactly at a sample, bit 1: bracket longer than max_gap) into
-/// kind[0..7], as set_lane and resample_channel's scalar walk would. n is
-/// the first sample with time > the previous frame's time (times[n - 1] <=
-/// t[0], n >= 1); on success it is the last frame's bracket end. False, and
-/// nothing written, when the group's brackets do not fit in the window of
-/// samples from n - 1.
-template <class Scalar>
-EIGEN_ALWAYS_INLINE bool stage_group(__m512i t, std::int64_t last_time, const Nanoseconds* times,
-                                     const Eigen::Quaternion<Scalar>* samples, std::size_t sample_count,
-                                     std::size_t& n, std::int64_t max_gap, SlerpBlock<Scalar>& block,
-                                     int lane, std::uint8_t* kind) {
+/// The brackets of eight frames.
+struct GroupBrackets {
+  __m512i numerator;                             ///< t - t0
+  __m512i span;                                  ///< t1 - t0
+  alignas(64) std::int64_t first_sample[group];  ///< index of each frame's earlier sample
+};
+
+/// The brackets of the frames with times t (eight int64; the last also as
+/// last_time), as resample_channel's scalar walk finds them. n is the first
+/// sample with time > the previous frame's time (times[n - 1] <= t[0],
+/// n >= 1); on success it is the last frame's bracket end. False, with n
+/// unchanged, when the brackets do not fit in the window of samples from
+/// n - 1.
+EIGEN_ALWAYS_INLINE bool find_brackets(__m512i t, std::int64_t last_time, const Nanoseconds* times,
+                                       std::size_t sample_count, std::size_t& n, GroupBrackets& found) {
   const std::size_t base = n - 1;
   if (base + window > sample_count) return false;
   const __m512i window_low = _mm512_loadu_si512(static_cast<const void*>(times + base));
@@ -129,33 +146,94 @@ EIGEN_ALWAYS_INLINE bool stage_group(__m512i t, std::int64_t last_time, const Na
   }
   const __m512i at_or_before =
       _mm512_add_epi64(_mm512_add_epi64(partial[0], partial[1]), _mm512_add_epi64(partial[2], partial[3]));
-  const __m512i t0 = _mm512_permutex2var_epi64(window_low, _mm512_sub_epi64(at_or_before, one), window_high);
+  const __m512i last_at_or_before = _mm512_sub_epi64(at_or_before, one);
+  const __m512i t0 = _mm512_permutex2var_epi64(window_low, last_at_or_before, window_high);
   const __m512i t1 = _mm512_permutex2var_epi64(window_low, at_or_before, window_high);
-  const __m512i numerator = _mm512_sub_epi64(t, t0);
-  const __m512i span = _mm512_sub_epi64(t1, t0);
-  PRESENTPOSTURES_ASSERT(_mm512_cmple_epi64_mask(span, _mm512_setzero_si512()) == 0,
+  found.numerator = _mm512_sub_epi64(t, t0);
+  found.span = _mm512_sub_epi64(t1, t0);
+  PRESENTPOSTURES_ASSERT(_mm512_cmple_epi64_mask(found.span, _mm512_setzero_si512()) == 0,
                          "resample_channel: sample times must increase");
-
-  alignas(64) std::int64_t bracket[group];
-  _mm512_store_si512(bracket, at_or_before);
-  using Row = decltype(load_pair(samples));
-  Row rows[group];
-  for (int i = 0; i < group; ++i)
-    rows[i] = load_pair(samples + base + static_cast<std::size_t>(bracket[i]) - 1);
-  transpose8(rows);
-  Scalar* const columns[8] = {block.ax.data(), block.ay.data(), block.az.data(), block.aw.data(),
-                              block.bx.data(), block.by.data(), block.bz.data(), block.bw.data()};
-  for (int k = 0; k < 8; ++k) store_lanes(columns[k] + lane, rows[k]);
-  store_lanes(block.t_numerator.data() + lane, numerator);
-  store_lanes(block.t_denominator.data() + lane, span);
-
-  const __mmask8 exact = _mm512_cmpeq_epi64_mask(numerator, _mm512_setzero_si512());
-  const __mmask8 too_far = _mm512_cmpgt_epi64_mask(span, _mm512_set1_epi64(max_gap));
-  const __m512i kinds = _mm512_or_si512(_mm512_maskz_mov_epi64(exact, one),
-                                        _mm512_maskz_mov_epi64(too_far, _mm512_set1_epi64(2)));
-  _mm_storel_epi64(reinterpret_cast<__m128i*>(kind), _mm512_cvtepi64_epi8(kinds));
+  _mm512_store_si512(found.first_sample,
+                     _mm512_add_epi64(last_at_or_before, _mm512_set1_epi64(static_cast<std::int64_t>(base))));
   n = base + last_count;
   return true;
+}
+
+/// t_numerator, t_denominator and kinds (bit 0: exactly at a sample, bit 1:
+/// bracket longer than max_gap) of eight frames from `lane` on.
+template <class Scalar>
+EIGEN_ALWAYS_INLINE void stage_times(const GroupBrackets& found, std::int64_t max_gap,
+                                     SlerpBlock<Scalar>& block, int lane, std::uint8_t* kind) {
+  if constexpr (std::is_same_v<Scalar, double>) {
+    _mm512_storeu_pd(block.t_numerator.data() + lane, _mm512_cvtepi64_pd(found.numerator));
+    _mm512_storeu_pd(block.t_denominator.data() + lane, _mm512_cvtepi64_pd(found.span));
+  } else {
+    _mm256_storeu_ps(block.t_numerator.data() + lane, _mm512_cvtepi64_ps(found.numerator));
+    _mm256_storeu_ps(block.t_denominator.data() + lane, _mm512_cvtepi64_ps(found.span));
+  }
+  const __mmask8 exact = _mm512_cmpeq_epi64_mask(found.numerator, _mm512_setzero_si512());
+  const __mmask8 too_far = _mm512_cmpgt_epi64_mask(found.span, _mm512_set1_epi64(max_gap));
+  const __m512i kinds = _mm512_or_si512(_mm512_maskz_mov_epi64(exact, _mm512_set1_epi64(1)),
+                                        _mm512_maskz_mov_epi64(too_far, _mm512_set1_epi64(2)));
+  _mm_storel_epi64(reinterpret_cast<__m128i*>(kind), _mm512_cvtepi64_epi8(kinds));
+}
+
+/// The SoA input columns of a block in Eigen's storage order (x, y, z, w) of a then b.
+template <class Scalar>
+std::array<Scalar*, 8> input_columns(SlerpBlock<Scalar>& block) {
+  return {block.ax.data(), block.ay.data(), block.az.data(), block.aw.data(),
+          block.bx.data(), block.by.data(), block.bz.data(), block.bw.data()};
+}
+
+/// Stages eight frames (double) or sixteen (float) from `lane` on into
+/// block and kind, as set_lane and resample_channel's scalar walk would
+/// (see find_brackets for n). Returns the number of frames staged, the first
+/// ones of the group: 0, or for float also 8, when the rest do not fit.
+EIGEN_ALWAYS_INLINE int stage_frames(__m512i t, std::int64_t last_time, const Nanoseconds* times,
+                                     const Eigen::Quaternion<double>* samples, std::size_t sample_count,
+                                     std::size_t& n, std::int64_t max_gap, SlerpBlock<double>& block,
+                                     int lane, std::uint8_t* kind) {
+  GroupBrackets found;
+  if (!find_brackets(t, last_time, times, sample_count, n, found)) return 0;
+  // One row per frame: its two samples, a then b.
+  __m512d rows[group];
+  for (int i = 0; i < group; ++i)
+    rows[i] = _mm512_loadu_pd(samples[static_cast<std::size_t>(found.first_sample[i])].coeffs().data());
+  transpose8(rows);
+  const auto columns = input_columns(block);
+  for (int k = 0; k < 8; ++k) _mm512_storeu_pd(columns[k] + lane, rows[k]);
+  stage_times(found, max_gap, block, lane, kind);
+  return group;
+}
+
+/// Sixteen float frames as two groups of eight (two int64 time vectors):
+/// frames i and i + 8 share a row, so the transpose runs on full vectors.
+EIGEN_ALWAYS_INLINE int stage_frames(const __m512i (&t)[2], const std::int64_t (&last_time)[2],
+                                     const Nanoseconds* times, const Eigen::Quaternion<float>* samples,
+                                     std::size_t sample_count, std::size_t& n, std::int64_t max_gap,
+                                     SlerpBlock<float>& block, int lane, std::uint8_t* kind) {
+  GroupBrackets found[2];
+  if (!find_brackets(t[0], last_time[0], times, sample_count, n, found[0])) return 0;
+  const auto columns = input_columns(block);
+  const auto row = [&](int g, int i) {
+    return _mm256_loadu_ps(samples[static_cast<std::size_t>(found[g].first_sample[i])].coeffs().data());
+  };
+  if (!find_brackets(t[1], last_time[1], times, sample_count, n, found[1])) {
+    __m256 rows[group];
+    for (int i = 0; i < group; ++i) rows[i] = row(0, i);
+    transpose8(rows);
+    for (int k = 0; k < 8; ++k) _mm256_storeu_ps(columns[k] + lane, rows[k]);
+    stage_times(found[0], max_gap, block, lane, kind);
+    return group;
+  }
+  __m512 rows[group];
+  for (int i = 0; i < group; ++i)
+    rows[i] = _mm512_insertf32x8(_mm512_castps256_ps512(row(0, i)), row(1, i), 1);
+  transpose8_pairs(rows);
+  for (int k = 0; k < 8; ++k) _mm512_storeu_ps(columns[k] + lane, rows[k]);
+  stage_times(found[0], max_gap, block, lane, kind);
+  stage_times(found[1], max_gap, block, lane + group, kind + group);
+  return 2 * group;
 }
 
 /// One vector of frames of one Scalar (eight doubles or sixteen floats) and
