@@ -283,6 +283,14 @@ struct Lanes<double> {
     const __m512d pairs[4] = {
         _mm512_permutex2var_pd(xy_low, even, zw_low), _mm512_permutex2var_pd(xy_low, odd, zw_low),
         _mm512_permutex2var_pd(xy_high, even, zw_high), _mm512_permutex2var_pd(xy_high, odd, zw_high)};
+    if (stride == 1) {  // contiguous: two quaternions per store
+      double* const to = out->coeffs().data();
+      _mm512_storeu_pd(to, _mm512_shuffle_f64x2(pairs[0], pairs[2], _MM_SHUFFLE(1, 0, 1, 0)));
+      _mm512_storeu_pd(to + 8, _mm512_shuffle_f64x2(pairs[0], pairs[2], _MM_SHUFFLE(3, 2, 3, 2)));
+      _mm512_storeu_pd(to + 16, _mm512_shuffle_f64x2(pairs[1], pairs[3], _MM_SHUFFLE(1, 0, 1, 0)));
+      _mm512_storeu_pd(to + 24, _mm512_shuffle_f64x2(pairs[1], pairs[3], _MM_SHUFFLE(3, 2, 3, 2)));
+      return;
+    }
     constexpr int first_frame[4] = {0, 4, 1, 5};
     for (int p = 0; p < 4; ++p) {
       _mm256_storeu_pd(out[static_cast<std::size_t>(first_frame[p]) * stride].coeffs().data(),
@@ -332,6 +340,18 @@ struct Lanes<float> {
                                  _mm512_shuffle_ps(xy_low, zw_low, _MM_SHUFFLE(3, 2, 3, 2)),
                                  _mm512_shuffle_ps(xy_high, zw_high, _MM_SHUFFLE(1, 0, 1, 0)),
                                  _mm512_shuffle_ps(xy_high, zw_high, _MM_SHUFFLE(3, 2, 3, 2))};
+    if (stride == 1) {  // contiguous: a 4x4 transpose of 128-bit lanes, four quaternions per store
+      const __m512 low01 = _mm512_shuffle_f32x4(frames_of[0], frames_of[1], _MM_SHUFFLE(1, 0, 1, 0));
+      const __m512 high01 = _mm512_shuffle_f32x4(frames_of[0], frames_of[1], _MM_SHUFFLE(3, 2, 3, 2));
+      const __m512 low23 = _mm512_shuffle_f32x4(frames_of[2], frames_of[3], _MM_SHUFFLE(1, 0, 1, 0));
+      const __m512 high23 = _mm512_shuffle_f32x4(frames_of[2], frames_of[3], _MM_SHUFFLE(3, 2, 3, 2));
+      float* const to = out->coeffs().data();
+      _mm512_storeu_ps(to, _mm512_shuffle_f32x4(low01, low23, _MM_SHUFFLE(2, 0, 2, 0)));
+      _mm512_storeu_ps(to + 16, _mm512_shuffle_f32x4(low01, low23, _MM_SHUFFLE(3, 1, 3, 1)));
+      _mm512_storeu_ps(to + 32, _mm512_shuffle_f32x4(high01, high23, _MM_SHUFFLE(2, 0, 2, 0)));
+      _mm512_storeu_ps(to + 48, _mm512_shuffle_f32x4(high01, high23, _MM_SHUFFLE(3, 1, 3, 1)));
+      return;
+    }
     for (int p = 0; p < 4; ++p) {
       _mm_storeu_ps(out[static_cast<std::size_t>(p) * stride].coeffs().data(),
                     _mm512_castps512_ps128(frames_of[p]));
