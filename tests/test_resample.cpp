@@ -389,6 +389,11 @@ TEMPLATE_TEST_CASE("streaming and batch give bit-identical frames, multi-rate an
 TEMPLATE_TEST_CASE("batch and streaming agree bit for bit where the vector path falls back", "[resample]",
                    double, float) {
   using Scalar = TestType;
+#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
+  WARN("this build runs resample_channel's AVX-512 staging and output");
+#else
+  WARN("this build runs resample_channel's portable path (one frame at a time around the SIMD kernel)");
+#endif
   std::mt19937_64 rng(2024);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   struct Scenario {

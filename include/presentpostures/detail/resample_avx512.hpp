@@ -141,7 +141,8 @@ EIGEN_ALWAYS_INLINE bool find_brackets(__m512i t, std::int64_t last_time, const 
   const __m512i one = _mm512_set1_epi64(1);
   __m512i partial[4] = {one, _mm512_setzero_si512(), _mm512_setzero_si512(), _mm512_setzero_si512()};
   for (int j = 1; j < window; ++j) {
-    const __mmask8 counted = _mm512_cmpge_epi64_mask(t, _mm512_set1_epi64(times[base + j].count()));
+    const __mmask8 counted =
+        _mm512_cmpge_epi64_mask(t, _mm512_set1_epi64(times[base + static_cast<std::size_t>(j)].count()));
     partial[j % 4] = _mm512_mask_add_epi64(partial[j % 4], counted, partial[j % 4], one);
   }
   const __m512i at_or_before =
@@ -201,7 +202,7 @@ EIGEN_ALWAYS_INLINE int stage_frames(__m512i t, std::int64_t last_time, const Na
     rows[i] = _mm512_loadu_pd(samples[static_cast<std::size_t>(found.first_sample[i])].coeffs().data());
   transpose8(rows);
   const auto columns = input_columns(block);
-  for (int k = 0; k < 8; ++k) _mm512_storeu_pd(columns[k] + lane, rows[k]);
+  for (std::size_t k = 0; k < 8; ++k) _mm512_storeu_pd(columns[k] + lane, rows[k]);
   stage_times(found, max_gap, block, lane, kind);
   return group;
 }
@@ -222,7 +223,7 @@ EIGEN_ALWAYS_INLINE int stage_frames(const __m512i (&t)[2], const std::int64_t (
     __m256 rows[group];
     for (int i = 0; i < group; ++i) rows[i] = row(0, i);
     transpose8(rows);
-    for (int k = 0; k < 8; ++k) _mm256_storeu_ps(columns[k] + lane, rows[k]);
+    for (std::size_t k = 0; k < 8; ++k) _mm256_storeu_ps(columns[k] + lane, rows[k]);
     stage_times(found[0], max_gap, block, lane, kind);
     return group;
   }
@@ -230,7 +231,7 @@ EIGEN_ALWAYS_INLINE int stage_frames(const __m512i (&t)[2], const std::int64_t (
   for (int i = 0; i < group; ++i)
     rows[i] = _mm512_insertf32x8(_mm512_castps256_ps512(row(0, i)), row(1, i), 1);
   transpose8_pairs(rows);
-  for (int k = 0; k < 8; ++k) _mm512_storeu_ps(columns[k] + lane, rows[k]);
+  for (std::size_t k = 0; k < 8; ++k) _mm512_storeu_ps(columns[k] + lane, rows[k]);
   stage_times(found[0], max_gap, block, lane, kind);
   stage_times(found[1], max_gap, block, lane + group, kind + group);
   return 2 * group;
