@@ -1,16 +1,17 @@
 #pragma once
 
-/// AVX-512 staging and output for resample_channel, eight frames at a time:
-/// the bracket search, the gathering of each frame's two samples into the
-/// kernel's structure-of-arrays block, and the hemisphere pass with its
-/// stores, all in vector registers. The scalar code in resample.hpp does one
-/// frame at a time with about 60 instructions outside the kernel; these do
-/// the same work in about a third of that (README "Clocks and resampling").
+/// AVX-512 staging and output for resample_channel, a vector of frames at a
+/// time (eight double or sixteen float frames): the bracket search, the
+/// gathering of each frame's two samples into the kernel's
+/// structure-of-arrays block, and the hemisphere pass with its stores. The
+/// scalar code in resample.hpp does this one frame at a time; measurements
+/// are in README "Clocks and resampling".
 ///
 /// Compiled only with AVX-512 F, DQ and VL (PRESENTPOSTURES_NATIVE on such a
 /// CPU). Every function here either does exactly what the scalar code would
 /// have done, bit for bit (same staged inputs, same kernel, same signs), or
-/// returns false without side effects so the caller does it the scalar way.
+/// leaves the frames it did not do untouched (it returns false, or how many
+/// frames it did) so that the caller does them the scalar way.
 
 #if defined(__AVX512F__) && defined(__AVX512DQ__) && defined(__AVX512VL__)
 #define PRESENTPOSTURES_RESAMPLE_AVX512 1
@@ -248,7 +249,7 @@ struct Lanes<double> {
   using Vector = __m512d;
   using Mask = __mmask8;
   static Vector load(const double* from) { return _mm512_loadu_pd(from); }
-  static Vector load_broadcast(double x) { return _mm512_set1_pd(x); }
+  static Vector broadcast(double x) { return _mm512_set1_pd(x); }
   static void store(double* to, Vector v) { _mm512_storeu_pd(to, v); }
   /// Bit i of the result: kind[i] & bit.
   static Mask kind_bits(const std::uint8_t* kind, std::uint8_t bit) {
@@ -308,7 +309,7 @@ struct Lanes<float> {
   using Vector = __m512;
   using Mask = __mmask16;
   static Vector load(const float* from) { return _mm512_loadu_ps(from); }
-  static Vector load_broadcast(float x) { return _mm512_set1_ps(x); }
+  static Vector broadcast(float x) { return _mm512_set1_ps(x); }
   static void store(float* to, Vector v) { _mm512_storeu_ps(to, v); }
   static Mask kind_bits(const std::uint8_t* kind, std::uint8_t bit) {
     const __m512i kinds = _mm512_cvtepu8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(kind)));
@@ -389,7 +390,7 @@ EIGEN_ALWAYS_INLINE bool emit_group(const SlerpBlock<Scalar>& block, int lane, c
   typename L::Vector raw[4], previous[4];
   for (int c = 0; c < 4; ++c) {
     raw[c] = L::blend(exact, L::load(results[c] + lane), L::load(inputs[c] + lane));
-    previous[c] = L::shift_in(raw[c], L::load_broadcast(last_raw.coeffs()[c]));
+    previous[c] = L::shift_in(raw[c], L::broadcast(last_raw.coeffs()[c]));
   }
   typename L::Vector dot = L::multiply(raw[0], previous[0]);
   for (int c = 1; c < 4; ++c) dot = L::multiply_add(raw[c], previous[c], dot);
