@@ -422,9 +422,11 @@ TEMPLATE_TEST_CASE("batch and streaming agree bit for bit where the vector path 
   // Gaps: 8x dropouts, marked beyond 45 ms, on a rational 60 Hz grid.
   scenarios.push_back({"gaps, rational grid", random_stream(rng, Nanoseconds(3'000'000), 50.0, 3000, 0.4),
                        FrameGrid::from_rate(Nanoseconds(0), 60), GapPolicy::invalid_beyond(45ms)});
-  // Half turns: samples on the grid, each a quarter period (90 degrees in
-  // 4-D) from the last, so consecutive output frames have dot 0 exactly or
-  // within rounding; every few frames a small step instead.
+  // Half turns: samples 10 ms apart, most turned by pi about z from the last
+  // (90 degrees in 4-D; every fifth is at 0.3 i rad instead). Frames at the
+  // samples have consecutive dots of 0 within rounding, so their groups fall
+  // back; frames between them (a 5 ms grid starting 4 ms in) have clear
+  // dots and go the vector way.
   {
     RandomStream s;
     const Quaterniond base = random_unit(rng);
