@@ -194,7 +194,7 @@ TEMPLATE_TEST_CASE("rotation_between is Eigen's FromTwoVectors, and exact at opp
   long double worst = 0;
   for (int i = 0; i < 20000; ++i) {
     const V from = random_vector();
-    const V axis = detail::unit_perpendicular(V(from.normalized()));
+    const V axis = from.unitOrthogonal();
     const auto delta =
         static_cast<Scalar>(i % 10 == 0 ? 0.0 : std::pow(10.0, -1.0 - 15.0 * unit_interval(rng)));
     const V to = Eigen::AngleAxis<Scalar>(delta, axis) * V(-from * Scalar(1 + 3 * unit_interval(rng)));

@@ -454,7 +454,7 @@ void solve_bone_axis(const AutoCalibrationSamples<Scalar>& samples,
   // plane.
   for (std::size_t iteration = 0; iteration < options.max_iterations; ++iteration) {
     Eigen::Matrix<Scalar, 3, 2> tangent;
-    tangent.col(0) = unit_perpendicular(sensor_axis);
+    tangent.col(0) = sensor_axis.unitOrthogonal();
     tangent.col(1) = sensor_axis.cross(tangent.col(0));
     Eigen::Matrix<Scalar, 5, 5> normal = Eigen::Matrix<Scalar, 5, 5>::Zero();
     Eigen::Matrix<Scalar, 5, 1> gradient = Eigen::Matrix<Scalar, 5, 1>::Zero();

@@ -166,17 +166,6 @@ Scalar angular_distance(const Quaternion<Scalar>& a, const Quaternion<Scalar>& b
   return rotation_angle(Quaternion<Scalar>(a.conjugate() * b));
 }
 
-namespace detail {
-/// A unit vector perpendicular to the nonzero vector v: v crossed with the
-/// coordinate axis it is least aligned with, so never a near-zero cross product.
-template <class Scalar>
-Eigen::Matrix<Scalar, 3, 1> unit_perpendicular(const Eigen::Matrix<Scalar, 3, 1>& v) {
-  Eigen::Index least_aligned = 0;
-  v.cwiseAbs().minCoeff(&least_aligned);
-  return v.cross(Eigen::Matrix<Scalar, 3, 1>::Unit(least_aligned)).normalized();
-}
-}  // namespace detail
-
 /// The shortest-arc rotation taking the direction of `from` onto the direction
 /// of `to` (both nonzero, any length), w >= 0. The same arithmetic as Eigen's
 /// Quaternion::FromTwoVectors, bit for bit, except for nearly opposite
@@ -206,7 +195,7 @@ Quaternion<typename DerivedFrom::Scalar> rotation_between(const Eigen::MatrixBas
     axis -= axis.dot(v0) * v0;  // its rounding along v0 would tilt the image of v0
     const Scalar axis_norm = axis.norm();
     axis = axis_norm > std::numeric_limits<Scalar>::epsilon() ? Vector3(axis / axis_norm)
-                                                              : detail::unit_perpendicular(v0);
+                                                              : Vector3(v0.unitOrthogonal());
     // |v0 + v1| and |v1 - v0| are 2 cos and 2 sin of the half angle, both accurate here.
     q.w() = (v0 + v1).norm();
     q.vec() = axis * (v1 - v0).norm();
