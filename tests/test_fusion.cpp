@@ -56,6 +56,40 @@ TEST_CASE("heading correction: first-order step response with the documented tim
   CHECK(correction.heading_rad() == Approx(step * (1 - std::exp(-1.0))).epsilon(1e-3));
 }
 
+TEST_CASE("heading correction with a calibration weight: the weighted mean, then the low-pass", "[fusion]") {
+  const Quaterniond horizontal = about(M_PI / 2, Eigen::Vector3d::UnitZ());  // weight 1
+  const double dt = 0.01;
+  const auto feed = [&](HeadingCorrection& correction, double heading, double seconds) {
+    for (int k = 0; k < static_cast<int>(std::lround(seconds / dt)); ++k)
+      correction.update(dt, horizontal, about(-heading, Eigen::Vector3d::UnitY()) * horizontal);
+  };
+  SECTION("while the weight seen is far below tau: the calibration (0) counts as w0 seconds") {
+    const double w0 = 2.0, step = 0.1;
+    HeadingCorrection correction(1000.0, w0);
+    feed(correction, step, 3.0);
+    CHECK(correction.heading_rad() == Approx(step * 3.0 / (w0 + 3.0)).epsilon(1e-9));
+  }
+  SECTION("no weight on the calibration: the first tracked frame sets the estimate") {
+    HeadingCorrection correction(10.0, 0.0);
+    feed(correction, 0.2, dt);
+    CHECK(correction.heading_rad() == Approx(0.2).epsilon(1e-12));
+  }
+  SECTION("once the weight seen passes tau: the first-order step response") {
+    const double tau = 1.0;
+    HeadingCorrection correction(tau, 0.0);
+    feed(correction, 0.1, 10.0);  // W = 10 tau: the mean's gain dt / W is below the low-pass's
+    feed(correction, 0.3, tau);
+    CHECK(correction.heading_rad() == Approx(0.3 - 0.2 * std::exp(-1.0)).epsilon(1e-9));
+  }
+}
+
+TEST_CASE("mounting correction with no weight on the calibration takes the first measured axis", "[fusion]") {
+  MountingCorrection correction(30.0, 0.0);
+  const Eigen::Vector3d axis = Eigen::Vector3d(0.1, 1.0, -0.2).normalized();
+  correction.update(0.01, axis, Quaterniond::Identity());
+  CHECK((correction.bone_axis() - axis).norm() < 1e-12);
+}
+
 TEST_CASE("mounting correction recovers a wrong bone offset from a moving arm", "[fusion]") {
   // The watch's bone frame is off by 8 degrees of swing (an imperfect default pose).
   const Quaterniond bone_q_error = about(8 * M_PI / 180, Eigen::Vector3d(1, 0, 0.4));
@@ -112,6 +146,19 @@ TEST_CASE("fused bone: sources by tracking state, hand-over without a jump", "[f
     // 0.6 rad * weight * dt / handover per frame.
     CHECK(largest_step <= 0.6 * weight * dt / options.handover_s + 1e-9);
   }
+}
+
+TEST_CASE("fused bone: no learning while the watch is not worn, the hand-over unchanged", "[fusion]") {
+  FusionOptions options;
+  FusedBone bone(options, 0.5);
+  const Quaterniond kinect = about(1.2, Eigen::Vector3d::UnitZ());
+  const Quaterniond watch = about(0.4, Eigen::Vector3d::UnitY()) * kinect;  // 0.4 rad of heading off
+  for (int k = 0; k < 100; ++k) bone.update(0.01, true, kinect, watch, false);
+  CHECK(bone.heading_rad() == 0);
+  CHECK(bone.bone_axis() == Eigen::Vector3d::UnitY());
+  CHECK(bone.kinect_weight() == Approx(0.5));
+  bone.update(0.01, true, kinect, watch, true);
+  CHECK(bone.heading_rad() != 0);
 }
 
 TEST_CASE("fused arm: the Kinect wrist pulls the chain while tracked, and fades out when lost", "[fusion]") {

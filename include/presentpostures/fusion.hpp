@@ -20,8 +20,15 @@
 ///   while elbow and wrist are Tracked (cross-faded like the bones).
 ///
 /// Corrections (DriftCorrection::mounting_and_heading, the default), both
-/// learned only while tracked, both first-order low-pass filters
-///   x <- x + (1 - exp(-dt / tau)) * (x_measured - x):
+/// learned only while tracked and while the watches are worn (the replay
+/// skips the calibration windows, when a watch lies on the table), both
+///   x <- x + g * (x_measured - x),  g = max(w (1 - exp(-dt / tau)), w dt / (w0 + W)),
+/// with w the frame's weight (below), W the sum of w dt so far and w0 =
+/// FusionOptions::calibration_weight_s. Until W nears tau the estimate is
+/// the weighted mean of the Kinect's measurements, the calibration counting
+/// as w0 seconds of them, so a session where the Kinect sees the arm for a
+/// few seconds only learns from all of them; after that it is a first-order
+/// low-pass that forgets at its time constant:
 /// - heading psi: a watch's coordinate offset drifts about the vertical
 ///   (magnetic heading, gyro bias). psi is the angle about world +y between
 ///   the Kinect's and the watch's bone directions projected on the
@@ -34,8 +41,10 @@
 ///   swing part of the bone offset (eq. 2) that an imperfect default pose
 ///   leaves wrong; tau = mounting_time_constant_s (30 s: the mounting is
 ///   constant, so only the Kinect's noise limits it).
-/// While the Kinect loses the bone, both are held, so the watch continues
-/// from its corrected calibration. The corrected watch orientation is
+/// The weight w is how horizontal both directions are for the heading, 1
+/// for the mounting. While the Kinect loses the bone, both are held, so the
+/// watch continues from its corrected calibration. The corrected watch
+/// orientation is
 ///   Ry(psi) * world_q_bone_watch * Swing(+y -> bone axis).
 ///
 /// Value types; not thread-safe; one FusedArm per presenter and replay.
@@ -43,6 +52,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <presentpostures/setups.hpp>
 #include <presentpostures/skeleton.hpp>
@@ -60,7 +70,10 @@ enum class DriftCorrection : std::uint8_t {
 struct FusionOptions {
   double heading_time_constant_s = 10.0;   ///< tau of the heading filter
   double mounting_time_constant_s = 30.0;  ///< tau of the bone-axis (mounting) filter
-  double handover_s = 0.3;                 ///< cross-fade between tracked and not tracked
+  /// What the calibration counts for against the Kinect, in seconds of
+  /// tracked frames (w0 above); infinity: a pure low-pass from the start.
+  double calibration_weight_s = 1.0;
+  double handover_s = 0.3;  ///< cross-fade between tracked and not tracked
   DriftCorrection correction = DriftCorrection::mounting_and_heading;
   /// Weight of the Kinect orientation against the corrected watch while the
   /// Kinect tracks the bone (1: the Kinect alone, 0: the watch alone, steered).
@@ -72,6 +85,15 @@ struct FusionOptions {
 };
 
 namespace detail {
+/// The gain g above for a frame dt seconds long of weight w; adds w dt to `seen` (W).
+inline double correction_gain(double dt, double weight, double& seen, double time_constant_s,
+                              double prior_weight_s) {
+  seen += weight * dt;
+  const double low_pass = weight * (1 - std::exp(-dt / time_constant_s));
+  // An infinite prior weight makes the mean's gain 0: the low-pass alone.
+  return std::max(low_pass, weight * dt / (prior_weight_s + seen));
+}
+
 /// A cross-fade weight moved towards 1 (on) or 0 by dt / handover_s, within [0, 1].
 inline double crossfade(double weight, bool on, double dt, double handover_s) {
   const double step = handover_s > 0 ? dt / handover_s : 1.0;
@@ -82,8 +104,12 @@ inline double crossfade(double weight, bool on, double dt, double handover_s) {
 /// A running heading-drift estimate of one watch-driven bone.
 class HeadingCorrection {
  public:
-  explicit HeadingCorrection(double time_constant_s) : time_constant_s_(time_constant_s) {
+  /// prior_weight_s: w0 above (default: a pure low-pass).
+  explicit HeadingCorrection(double time_constant_s,
+                             double prior_weight_s = std::numeric_limits<double>::infinity())
+      : time_constant_s_(time_constant_s), prior_weight_s_(prior_weight_s) {
     PRESENTPOSTURES_ASSERT(time_constant_s > 0, "HeadingCorrection: time constant must be positive");
+    PRESENTPOSTURES_ASSERT(prior_weight_s >= 0, "HeadingCorrection: prior weight must not be negative");
   }
 
   /// A frame dt seconds after the previous one in which the Kinect tracks
@@ -95,7 +121,7 @@ class HeadingCorrection {
     if (!(horizontal > 1e-6)) return;
     // Rotation about +y taking b's heading onto a's: angle of b to a in the x-z plane.
     const double measured = std::atan2(b.z(), b.x()) - std::atan2(a.z(), a.x());
-    const double gain = (1 - std::exp(-dt / time_constant_s_)) * horizontal;
+    const double gain = detail::correction_gain(dt, horizontal, seen_, time_constant_s_, prior_weight_s_);
     heading_ += gain * std::remainder(measured - heading_, 2 * M_PI);
     heading_ = std::remainder(heading_, 2 * M_PI);
   }
@@ -106,7 +132,8 @@ class HeadingCorrection {
   }
 
  private:
-  double time_constant_s_;
+  double time_constant_s_, prior_weight_s_;
+  double seen_ = 0;  ///< W: the weight of the frames seen so far
   double heading_ = 0;
 };
 
@@ -114,15 +141,19 @@ class HeadingCorrection {
 /// the swing part of a bone offset (eq. 2) left wrong by the default pose.
 class MountingCorrection {
  public:
-  explicit MountingCorrection(double time_constant_s) : time_constant_s_(time_constant_s) {
+  /// prior_weight_s: w0 above (default: a pure low-pass).
+  explicit MountingCorrection(double time_constant_s,
+                              double prior_weight_s = std::numeric_limits<double>::infinity())
+      : time_constant_s_(time_constant_s), prior_weight_s_(prior_weight_s) {
     PRESENTPOSTURES_ASSERT(time_constant_s > 0, "MountingCorrection: time constant must be positive");
+    PRESENTPOSTURES_ASSERT(prior_weight_s >= 0, "MountingCorrection: prior weight must not be negative");
   }
 
   /// A tracked frame dt seconds after the previous: the Kinect's bone axis
   /// (world) and the watch's world_q_bone before this correction.
   void update(double dt, const Eigen::Vector3d& world_axis_reference, const Quaterniond& world_q_bone) {
     const Eigen::Vector3d measured = world_q_bone.conjugate() * world_axis_reference.normalized();
-    const double gain = 1 - std::exp(-dt / time_constant_s_);
+    const double gain = detail::correction_gain(dt, 1.0, seen_, time_constant_s_, prior_weight_s_);
     bone_axis_ = (bone_axis_ + gain * (measured - bone_axis_)).normalized();
     bone_q_corrected_ = rotation_between(Eigen::Vector3d::UnitY(), bone_axis_);
   }
@@ -133,7 +164,8 @@ class MountingCorrection {
   const Eigen::Vector3d& bone_axis() const { return bone_axis_; }
 
  private:
-  double time_constant_s_;
+  double time_constant_s_, prior_weight_s_;
+  double seen_ = 0;  ///< W: the tracked time seen so far
   Eigen::Vector3d bone_axis_ = Eigen::Vector3d::UnitY();
   Quaterniond bone_q_corrected_ = Quaterniond::Identity();
 };
@@ -145,16 +177,17 @@ class FusedBone {
   FusedBone(const FusionOptions& options, double kinect_weight)
       : options_(options),
         kinect_weight_(kinect_weight),
-        heading_(options.heading_time_constant_s),
-        mounting_(options.mounting_time_constant_s) {}
+        heading_(options.heading_time_constant_s, options.calibration_weight_s),
+        mounting_(options.mounting_time_constant_s, options.calibration_weight_s) {}
 
   /// One frame dt seconds after the previous; `tracked`: the Kinect tracks
-  /// both joints of the bone. Returns nullopt when neither source has it.
+  /// both joints of the bone; `learn`: the watch is on its bone, so the
+  /// corrections may learn. Returns nullopt when neither source has it.
   std::optional<Quaterniond> update(double dt, bool tracked, const std::optional<Quaterniond>& kinect,
-                                    const std::optional<Quaterniond>& watch) {
+                                    const std::optional<Quaterniond>& watch, bool learn = true) {
     tracked = tracked && kinect.has_value();
     const bool mounting = options_.correction == DriftCorrection::mounting_and_heading;
-    if (tracked && watch) {
+    if (tracked && watch && learn) {
       heading_.update(dt, *kinect, mounting ? mounting_.correct(*watch) : *watch);
       if (mounting) mounting_.update(dt, *kinect * Eigen::Vector3d::UnitY(), heading_.correct(*watch));
     }
@@ -193,19 +226,22 @@ class FusedArm {
         handover_s_(options.handover_s) {}
 
   /// One frame at time t. `states` are the Kinect tracking states of every
-  /// joint in this frame. Returns the fused wrist; the fused orientations of
+  /// joint in this frame; `learn`: the watches are on their bones (false
+  /// during calibration windows, so the corrections do not learn from a
+  /// watch on the table). Returns the fused wrist; the fused orientations of
   /// the two bones are upper_arm() and forearm() afterwards.
   TracePoint<double> update(Nanoseconds t, const SetupFrame<double>& frame,
-                            const std::array<kinect_v2::TrackingState, kinect_v2::joint_count>& states) {
+                            const std::array<kinect_v2::TrackingState, kinect_v2::joint_count>& states,
+                            bool learn = true) {
     const double dt = last_ ? static_cast<double>((t - *last_).count()) * 1e-9 : 0.0;
     last_ = t;
     const auto tracked = [&](std::size_t j) { return states[j] == kinect_v2::TrackingState::Tracked; };
     const std::optional<Quaterniond> upper = upper_fusion_.update(
         dt, tracked(shoulder_) && tracked(upper_), frame.orientation(OrientationSource::kinect, upper_),
-        frame.orientation(OrientationSource::arm_watch, upper_));
+        frame.orientation(OrientationSource::arm_watch, upper_), learn);
     const std::optional<Quaterniond> fore = fore_fusion_.update(
         dt, tracked(upper_) && tracked(fore_), frame.orientation(OrientationSource::kinect, fore_),
-        frame.orientation(OrientationSource::wrist_watch, fore_));
+        frame.orientation(OrientationSource::wrist_watch, fore_), learn);
 
     TracePoint<double> point;
     point.anchor = shoulder_;

@@ -79,7 +79,7 @@ inline AutoCalibrationOptionsd kinect_auto_calibration_options() {
 /// Options with their defaults.
 struct ReplayOptions {
   std::vector<Setup> setups{Setup::K, Setup::KW, Setup::KWA};
-  FusionOptions fusion;              ///< for Setup::fused
+  FusionOptions fusion;  ///< for Setup::fused (its corrections learn after the calibration windows)
   std::optional<Nanoseconds> frame;  ///< default: the session's frame_ms, else 10 ms
   ClockModel clock_model = ClockModel::skew;
   /// Kinect positions are interpolated only between frames at most this far apart.
@@ -639,6 +639,11 @@ class Replay {
     Frame<double> frame;
     const std::size_t wrist = kinect_v2::index(kinect_v2::wrist(events_.dominant));
     std::array<kinect_v2::TrackingState, kinect_v2::joint_count> states{};
+    // In the calibration windows a watch lies on the table or is being strapped
+    // on: the fused corrections learn only after them, whatever the calibration mode.
+    Nanoseconds watches_worn_from{std::numeric_limits<std::int64_t>::min()};
+    for (const auto& window : {events_.alignment, events_.default_pose})
+      if (window) watches_worn_from = std::max(watches_worn_from, window->end);
 
     // As board_metrics_by_windows: a point counts once for each shape with a window [begin, end) around it.
     const auto find_shapes = [&](Nanoseconds t) {
@@ -692,9 +697,10 @@ class Replay {
                                        : std::nullopt;
       out.wrist_state = states[wrist];
       const bool keep = table && find_shapes(f.time);
+      const bool watches_worn = f.time > watches_worn_from;
       for (std::size_t s = 0; s < setups; ++s) {
-        out.trace[s] =
-            fused[s] ? fused[s]->update(f.time, setup_frame, states) : models[s].trace(setup_frame);
+        out.trace[s] = fused[s] ? fused[s]->update(f.time, setup_frame, states, watches_worn)
+                                : models[s].trace(setup_frame);
         if (!out.trace[s].position)
           ++missing_[s][out.trace[s].problem == TraceProblem::anchor_position_missing
                             ? "kinect_position_missing"
