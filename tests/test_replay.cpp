@@ -225,6 +225,19 @@ TEST_CASE("replay recovers calibration, clocks and the wrist path (setting 1)", 
     CHECK(detail::degrees(angular_distance(*watch.bone.offset, true_watch.sensor_q_bone)) < 12.0);
     CHECK(watch.coordinate.quality.max_spread_deg < 2.0);
   }
+  // The truth lists every Kinect joint's constant position bias, in metres (model: 1.2 cm per axis).
+  REQUIRE(r.events().simulation_truth);
+  const auto& joint_bias = r.events().simulation_truth->at("kinect_joint_bias_m");
+  REQUIRE(joint_bias.size() == kinect_v2::joint_count);
+  double bias_square_sum = 0;
+  for (const auto& [joint, bias] : joint_bias.items()) {
+    REQUIRE(kinect_v2::joint_from_name(joint));
+    REQUIRE(bias.size() == 3);
+    for (const auto& component : bias) bias_square_sum += component.get<double>() * component.get<double>();
+  }
+  const double bias_rms = std::sqrt(bias_square_sum / (3.0 * kinect_v2::joint_count));
+  CHECK(bias_rms > options.kinect.position_bias_m / 2);
+  CHECK(bias_rms < options.kinect.position_bias_m * 2);
   // Bone lengths of the dominant arm, from the Kinect's tracked frames, within 2 cm of the body's.
   for (const std::size_t bone : {reference.presenter().elbow_index(), reference.presenter().wrist_index()})
     CHECK(std::abs(r.skeleton().bone(bone).length - reference.presenter().skeleton().bone(bone).length) <

@@ -24,6 +24,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cctype>
 #include <cstdio>
 #include <filesystem>
@@ -204,6 +205,30 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
       }
       out.push_back(check);
     }
+  }
+  return out;
+}
+
+/// The simulated Kinect's constant position bias of the dominant arm's
+/// joints, in the world and in board coordinates (x, y along the board,
+/// normal): a bias common to the trace that no sensor of the session
+/// observes, so every setup anchored at these joints keeps it.
+nlohmann::json kinect_bias_check(const pipeline::Replay& replay) {
+  const auto& truth = replay.events().simulation_truth->value("kinect_joint_bias_m", nlohmann::json::object());
+  const auto side = replay.events().dominant;
+  nlohmann::json out = nlohmann::json::object();
+  for (const auto joint : {kinect_v2::shoulder(side), kinect_v2::elbow(side), kinect_v2::wrist(side)}) {
+    const auto it = truth.find(kinect_v2::name(joint));
+    if (it == truth.end() || !it->is_array() || it->size() != 3 ||
+        !std::all_of(it->begin(), it->end(), [](const nlohmann::json& c) { return c.is_number(); }))
+      continue;
+    const Eigen::Vector3d world_bias((*it)[0].get<double>(), (*it)[1].get<double>(), (*it)[2].get<double>());
+    nlohmann::json entry = {{"world_m", {world_bias.x(), world_bias.y(), world_bias.z()}}};
+    if (replay.events().board) {
+      const Eigen::Vector3d board_bias = replay.events().board->world_q_board.conjugate() * world_bias * 100;
+      entry["board_cm"] = {board_bias.x(), board_bias.y(), board_bias.z()};
+    }
+    out[kinect_v2::name(joint)] = entry;
   }
   return out;
 }
@@ -418,7 +443,10 @@ void run(const ReplayCommandOptions& options) {
     watches.push_back(j);
   }
   report["watches"] = watches;
-  if (replay.events().simulation_truth) report["simulation_check"] = truth_check(replay);
+  if (replay.events().simulation_truth) {
+    report["simulation_check"] = truth_check(replay);
+    report["simulation_kinect_bias"] = kinect_bias_check(replay);
+  }
   nlohmann::json missing = nlohmann::json::object();
   for (std::size_t s = 0; s < setups.size(); ++s) missing[to_string(setups[s])] = replay.missing()[s];
   report["frames_without_trace"] = missing;

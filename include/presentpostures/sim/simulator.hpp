@@ -190,11 +190,11 @@ class Simulator {
 
   /// The session's settings and ground truth as events, then every sample.
   void run(io::SessionLogWriter& log, const TruthSink& truth) {
-    write_events(log);
     Random kinect_random = random_.fork(3);
+    init_kinect_state(kinect_random);  // before the events: the truth event lists the joint biases
     std::array<Random, 2> watch_random{random_.fork(4), random_.fork(5)};
     std::array<Random, 2> link_random{random_.fork(6), random_.fork(7)};
-    init_kinect_state(kinect_random);
+    write_events(log);
 
     std::priority_queue<detail::Pending, std::vector<detail::Pending>, std::greater<>> pending;
     std::uint64_t sequence = 0;
@@ -535,9 +535,13 @@ class Simulator {
                          {"skew_ppm", watch.skew_ppm},
                          {"host_per_sensor_skew_ppm", (1 / (1 + watch.skew_ppm * 1e-6) - 1) * 1e6},
                          {"timestamp_at_zero_ms", watch.timestamp_at_zero_ms}});
+    json joint_bias = json::object();
+    for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
+      joint_bias[kinect_v2::joint_names[j]] = detail::xyz(joint_state_[j].bias);
     log.write_event(Nanoseconds(0), json({{"event", "simulation_truth"},
                                           {"height_m", presenter.height_m()},
                                           {"kinect_skew_ppm", options_.kinect.skew_ppm},
+                                          {"kinect_joint_bias_m", joint_bias},
                                           {"watches", watches}})
                                         .dump());
   }
