@@ -67,26 +67,6 @@ inline void transpose8(__m512d (&m)[8]) {
   }
 }
 
-/// 8x8 transpose of floats.
-inline void transpose8(__m256 (&m)[8]) {
-  __m256 t[8], u[8];
-  for (int i = 0; i < 4; ++i) {
-    t[2 * i] = _mm256_unpacklo_ps(m[2 * i], m[2 * i + 1]);
-    t[2 * i + 1] = _mm256_unpackhi_ps(m[2 * i], m[2 * i + 1]);
-  }
-  // u[4h + k]: column k | column k + 4 of rows 4h..4h+3.
-  for (int h = 0; h < 2; ++h) {
-    u[4 * h + 0] = _mm256_shuffle_ps(t[4 * h + 0], t[4 * h + 2], _MM_SHUFFLE(1, 0, 1, 0));
-    u[4 * h + 1] = _mm256_shuffle_ps(t[4 * h + 0], t[4 * h + 2], _MM_SHUFFLE(3, 2, 3, 2));
-    u[4 * h + 2] = _mm256_shuffle_ps(t[4 * h + 1], t[4 * h + 3], _MM_SHUFFLE(1, 0, 1, 0));
-    u[4 * h + 3] = _mm256_shuffle_ps(t[4 * h + 1], t[4 * h + 3], _MM_SHUFFLE(3, 2, 3, 2));
-  }
-  for (int k = 0; k < 4; ++k) {
-    m[k] = _mm256_permute2f128_ps(u[k], u[k + 4], 0x20);
-    m[k + 4] = _mm256_permute2f128_ps(u[k], u[k + 4], 0x31);
-  }
-}
-
 /// Two 8x8 transposes of floats at once: row i holds row i of the first
 /// matrix in its low half and of the second in its high half; column k comes
 /// out the same way.
@@ -96,7 +76,7 @@ inline void transpose8_pairs(__m512 (&m)[8]) {
     t[2 * i] = _mm512_unpacklo_ps(m[2 * i], m[2 * i + 1]);
     t[2 * i + 1] = _mm512_unpackhi_ps(m[2 * i], m[2 * i + 1]);
   }
-  // As in transpose8 (float), per 256-bit half.
+  // Per 256-bit half, u[4h + k]: column k | column k + 4 of rows 4h..4h+3.
   for (int h = 0; h < 2; ++h) {
     u[4 * h + 0] = _mm512_shuffle_ps(t[4 * h + 0], t[4 * h + 2], _MM_SHUFFLE(1, 0, 1, 0));
     u[4 * h + 1] = _mm512_shuffle_ps(t[4 * h + 0], t[4 * h + 2], _MM_SHUFFLE(3, 2, 3, 2));
@@ -210,30 +190,31 @@ EIGEN_ALWAYS_INLINE int stage_frames(__m512i t, std::int64_t last_time, const Na
 
 /// Sixteen float frames as two groups of eight (two int64 time vectors):
 /// frames i and i + 8 share a row, so the transpose runs on full vectors.
+/// When only the first group fits, its eight frames are staged alone.
 EIGEN_ALWAYS_INLINE int stage_frames(const __m512i (&t)[2], const std::int64_t (&last_time)[2],
                                      const Nanoseconds* times, const Eigen::Quaternion<float>* samples,
                                      std::size_t sample_count, std::size_t& n, std::int64_t max_gap,
                                      SlerpBlock<float>& block, int lane, std::uint8_t* kind) {
   GroupBrackets found[2];
   if (!find_brackets(t[0], last_time[0], times, sample_count, n, found[0])) return 0;
-  const auto columns = input_columns(block);
+  const bool both = find_brackets(t[1], last_time[1], times, sample_count, n, found[1]);
   const auto row = [&](int g, int i) {
     return _mm256_loadu_ps(samples[static_cast<std::size_t>(found[g].first_sample[i])].coeffs().data());
   };
-  if (!find_brackets(t[1], last_time[1], times, sample_count, n, found[1])) {
-    __m256 rows[group];
-    for (int i = 0; i < group; ++i) rows[i] = row(0, i);
-    transpose8(rows);
-    for (std::size_t k = 0; k < 8; ++k) _mm256_storeu_ps(columns[k] + lane, rows[k]);
-    stage_times(found[0], max_gap, block, lane, kind);
-    return group;
-  }
   __m512 rows[group];
   for (int i = 0; i < group; ++i)
-    rows[i] = _mm512_insertf32x8(_mm512_castps256_ps512(row(0, i)), row(1, i), 1);
+    rows[i] = both ? _mm512_insertf32x8(_mm512_castps256_ps512(row(0, i)), row(1, i), 1)
+                   : _mm512_zextps256_ps512(row(0, i));
   transpose8_pairs(rows);
-  for (std::size_t k = 0; k < 8; ++k) _mm512_storeu_ps(columns[k] + lane, rows[k]);
+  const auto columns = input_columns(block);
+  for (std::size_t k = 0; k < 8; ++k) {
+    if (both)
+      _mm512_storeu_ps(columns[k] + lane, rows[k]);
+    else
+      _mm256_storeu_ps(columns[k] + lane, _mm512_castps512_ps256(rows[k]));
+  }
   stage_times(found[0], max_gap, block, lane, kind);
+  if (!both) return group;
   stage_times(found[1], max_gap, block, lane + group, kind + group);
   return 2 * group;
 }
