@@ -41,8 +41,10 @@ target_link_libraries(presentpostures INTERFACE Eigen3::Eigen)
 
 # presentpostures::metrics: the core plus nanoflann, for metrics.hpp only.
 # Optional: without nanoflann the core target is unchanged and the metrics
-# target (and everything built on it) is simply absent.
-find_package(nanoflann QUIET)
+# target (and everything built on it) is simply absent. Supported: nanoflann
+# 1.4 (Debian 12) up to any 1.x (docs/build.md); the package config asks for the same.
+set(PRESENTPOSTURES_NANOFLANN_VERSIONS 1.4...<2)
+find_package(nanoflann ${PRESENTPOSTURES_NANOFLANN_VERSIONS} QUIET)
 if(TARGET nanoflann::nanoflann)
   # Global, so a parent project that add_subdirectory()s us can link the target too.
   set_target_properties(nanoflann::nanoflann PROPERTIES IMPORTED_GLOBAL TRUE)
@@ -51,7 +53,8 @@ if(TARGET nanoflann::nanoflann)
   set_target_properties(presentpostures_metrics PROPERTIES EXPORT_NAME metrics)
   target_link_libraries(presentpostures_metrics INTERFACE presentpostures nanoflann::nanoflann)
 else()
-  message(STATUS "presentpostures: nanoflann not found, presentpostures::metrics (metrics.hpp) not available")
+  message(STATUS "presentpostures: nanoflann ${PRESENTPOSTURES_NANOFLANN_VERSIONS} not found, "
+                 "presentpostures::metrics (metrics.hpp) not available")
 endif()
 
 # Strict warnings for the project's own targets only; consumers never get them.
@@ -61,7 +64,9 @@ target_compile_options(presentpostures_strict_warnings INTERFACE
   $<$<AND:$<CXX_COMPILER_ID:GNU,Clang,AppleClang>,$<BOOL:${PRESENTPOSTURES_WERROR}>>:-Werror>
   $<$<AND:$<CXX_COMPILER_ID:GNU,Clang,AppleClang>,$<BOOL:${PRESENTPOSTURES_NATIVE}>>:-march=native>)
 
-# Installation: headers, CMake package (config + version), pkg-config file.
+# Installation: headers, CMake package (config + version), pkg-config file. None of it
+# needs a build or any dependency but Eigen: `cmake -S . -B b && cmake --install b --prefix P`
+# works with the test, benchmark and program dependencies absent (docs/build.md).
 install(DIRECTORY include/presentpostures DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(TARGETS presentpostures EXPORT presentposturesTargets)
 set(PRESENTPOSTURES_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/presentpostures)
@@ -79,15 +84,27 @@ write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/presentposturesConf
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/presentposturesConfig.cmake
               ${CMAKE_CURRENT_BINARY_DIR}/presentposturesConfigVersion.cmake
         DESTINATION ${PRESENTPOSTURES_CMAKE_DIR})
+# Relocatable: the prefix is found from the .pc file's own place (${pcfiledir}), as many
+# levels up as the pkgconfig directory is below it.
+set(PRESENTPOSTURES_PKGCONFIG_DIR ${CMAKE_INSTALL_DATADIR}/pkgconfig)
+file(RELATIVE_PATH PRESENTPOSTURES_PC_TO_PREFIX /${PRESENTPOSTURES_PKGCONFIG_DIR} /)
+string(REGEX REPLACE "/$" "" PRESENTPOSTURES_PC_TO_PREFIX "${PRESENTPOSTURES_PC_TO_PREFIX}")
 configure_file(cmake/presentpostures.pc.in ${CMAKE_CURRENT_BINARY_DIR}/presentpostures.pc @ONLY)
-install(FILES ${CMAKE_CURRENT_BINARY_DIR}/presentpostures.pc DESTINATION ${CMAKE_INSTALL_DATADIR}/pkgconfig)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/presentpostures.pc DESTINATION ${PRESENTPOSTURES_PKGCONFIG_DIR})
 
-if(PRESENTPOSTURES_BUILD_TESTS)
-  enable_testing()
-  add_subdirectory(tests)
-endif()
+# Each part below switches itself off, with a warning, when its dependencies are missing.
+# Examples first: the tests of the command-line program need to know whether it is built.
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   add_subdirectory(examples)
+endif()
+if(PRESENTPOSTURES_BUILD_TESTS)
+  find_package(Catch2 2.13 QUIET)
+  if(Catch2_FOUND)
+    enable_testing()
+    add_subdirectory(tests)
+  else()
+    message(WARNING "presentpostures: Catch2 2.13 (Debian catch2) not found: tests not built")
+  endif()
 endif()
 if(PRESENTPOSTURES_BUILD_BENCHMARKS)
   add_subdirectory(benchmarks)

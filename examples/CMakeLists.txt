@@ -1,8 +1,10 @@
-find_package(CLI11 REQUIRED)
-find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 QUIET)
+find_package(nlohmann_json 3 QUIET)
 find_package(Threads REQUIRED)
-if(NOT TARGET presentpostures::metrics)
-  message(FATAL_ERROR "the presentpostures program needs nanoflann (Debian libnanoflann-dev) for its metrics command")
+if(NOT CLI11_FOUND OR NOT nlohmann_json_FOUND OR NOT TARGET presentpostures::metrics)
+  message(WARNING "presentpostures: the command-line program needs CLI11, nlohmann-json and nanoflann "
+                  "(Debian libcli11-dev nlohmann-json3-dev libnanoflann-dev): not built")
+  return()
 endif()
 
 # The presentpostures command-line program: main.cpp plus one file per subcommand.
@@ -25,4 +27,9 @@ target_include_directories(presentpostures_cli PRIVATE presentpostures)
 target_link_libraries(presentpostures_cli PRIVATE presentpostures::presentpostures presentpostures_strict_warnings
                                                   CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads
                                                   presentpostures::metrics)
-install(TARGETS presentpostures_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+# Install component "cli", OPTIONAL: installing the headers and package config needs no build,
+# so an unbuilt program is skipped (with a message), not an error.
+install(TARGETS presentpostures_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT cli OPTIONAL)
+install(CODE "if(NOT EXISTS \"$<TARGET_FILE:presentpostures_cli>\")
+  message(STATUS \"presentpostures: the command-line program is not built, not installed\")
+endif()" COMPONENT cli)

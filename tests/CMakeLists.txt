@@ -51,7 +51,7 @@ presentpostures_add_test(test_setups test_setups.cpp)
 presentpostures_add_test(test_fusion test_fusion.cpp)
 presentpostures_add_test(test_bvh test_bvh.cpp)
 presentpostures_add_test(test_bvh_reader test_bvh_reader.cpp)
-if(PRESENTPOSTURES_BUILD_EXAMPLES)
+if(TARGET presentpostures_cli)
   # Runs the presentpostures program (kinect command) on real and broken files.
   presentpostures_add_test(test_cmd_kinect test_cmd_kinect.cpp)
   add_dependencies(test_cmd_kinect presentpostures_cli)
@@ -62,7 +62,7 @@ presentpostures_add_test(test_clock test_clock.cpp)
 presentpostures_add_test(test_smartwatch_udp test_smartwatch_udp.cpp)
 find_package(Threads REQUIRED)
 presentpostures_add_test(test_udp_receiver test_udp_receiver.cpp LIBS Threads::Threads)
-if(PRESENTPOSTURES_BUILD_EXAMPLES)
+if(TARGET presentpostures_cli)
   # send -> listen over loopback, clean stops, malformed input exits 2, receive -> replay (cli/send_listen.sh).
   foreach(mode roundtrip signals malformed replay)
     add_test(NAME cli_send_listen_${mode}
@@ -70,7 +70,7 @@ if(PRESENTPOSTURES_BUILD_EXAMPLES)
                      ${PRESENTPOSTURES_TEST_DATA_DIR}/android_rotvec_digit0.csv ${mode})
   endforeach()
 endif()
-if(PRESENTPOSTURES_BUILD_EXAMPLES)
+if(TARGET presentpostures_cli)
   # `presentpostures resample` and `sync` on good and malformed inputs (exit codes, formats).
   add_test(NAME cli_resample_sync
            COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:presentpostures_cli>
@@ -83,11 +83,15 @@ if(TARGET presentpostures::metrics)
   # A session simulated from the CMU BVH, replayed (the replay needs metrics.hpp).
   presentpostures_add_test(test_bvh_presenter test_bvh_presenter.cpp LIBS presentpostures::metrics)
   # Simulator and replay end to end (sim/, pipeline/: they also need nlohmann_json).
-  find_package(nlohmann_json 3 REQUIRED)
-  presentpostures_add_test(test_replay test_replay.cpp SLOW LIBS presentpostures::metrics nlohmann_json::nlohmann_json
-                           SHARDS fusion auto_calibration setting2 table1)
+  find_package(nlohmann_json 3 QUIET)
+  if(nlohmann_json_FOUND)
+    presentpostures_add_test(test_replay test_replay.cpp SLOW LIBS presentpostures::metrics nlohmann_json::nlohmann_json
+                             SHARDS fusion auto_calibration setting2 table1)
+  else()
+    message(WARNING "presentpostures: nlohmann-json (Debian nlohmann-json3-dev) not found: test_replay not built")
+  endif()
 endif()
-if(PRESENTPOSTURES_BUILD_EXAMPLES)
+if(TARGET presentpostures_cli)
   add_subdirectory(cli)
 endif()
 
@@ -95,21 +99,25 @@ endif()
 # It copies XML chunks as C strings without a terminator (reads past its
 # buffer), which ASan reports inside libxdf.so; that library's interceptor
 # reports are suppressed, nothing else.
-find_package(libxdf CONFIG REQUIRED)
-add_executable(xdf_record_helper xdf_record_helper.cpp)
-target_link_libraries(xdf_record_helper PRIVATE presentpostures::presentpostures presentpostures_strict_warnings)
-presentpostures_add_test(test_xdf test_xdf.cpp LIBS XDF::xdf_shared)
-presentpostures_add_test(test_session_log test_session_log.cpp LIBS XDF::xdf_shared)
-add_dependencies(test_session_log xdf_record_helper)
-target_compile_definitions(test_session_log PRIVATE
-  PRESENTPOSTURES_XDF_RECORD_HELPER="$<TARGET_FILE:xdf_record_helper>")
-if(PRESENTPOSTURES_BUILD_EXAMPLES)
-  # The kill test also runs the real recorder, `presentpostures receive`.
-  target_compile_definitions(test_session_log PRIVATE PRESENTPOSTURES_CLI_PROGRAM="$<TARGET_FILE:presentpostures_cli>")
-  add_dependencies(test_session_log presentpostures_cli)
+find_package(libxdf CONFIG QUIET)
+if(NOT libxdf_FOUND)
+  message(WARNING "presentpostures: libxdf (Debian libxdf-dev) not found: test_xdf and test_session_log not built")
+else()
+  add_executable(xdf_record_helper xdf_record_helper.cpp)
+  target_link_libraries(xdf_record_helper PRIVATE presentpostures::presentpostures presentpostures_strict_warnings)
+  presentpostures_add_test(test_xdf test_xdf.cpp LIBS XDF::xdf_shared)
+  presentpostures_add_test(test_session_log test_session_log.cpp LIBS XDF::xdf_shared)
+  add_dependencies(test_session_log xdf_record_helper)
+  target_compile_definitions(test_session_log PRIVATE
+    PRESENTPOSTURES_XDF_RECORD_HELPER="$<TARGET_FILE:xdf_record_helper>")
+  if(TARGET presentpostures_cli)
+    # The kill test also runs the real recorder, `presentpostures receive`.
+    target_compile_definitions(test_session_log PRIVATE PRESENTPOSTURES_CLI_PROGRAM="$<TARGET_FILE:presentpostures_cli>")
+    add_dependencies(test_session_log presentpostures_cli)
+  endif()
+  set_tests_properties(test_xdf test_session_log PROPERTIES ENVIRONMENT
+    "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:suppressions=${CMAKE_CURRENT_SOURCE_DIR}/libxdf.asan-suppressions")
 endif()
-set_tests_properties(test_xdf test_session_log PROPERTIES ENVIRONMENT
-  "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:suppressions=${CMAKE_CURRENT_SOURCE_DIR}/libxdf.asan-suppressions")
 
 add_subdirectory(consumer)
 if(PRESENTPOSTURES_BUILD_FUZZERS)
