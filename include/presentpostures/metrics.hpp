@@ -13,7 +13,8 @@
 ///
 /// Nearest neighbours come from a nanoflann kd-tree (exact search, eps = 0),
 /// so this header needs nanoflann (Debian libnanoflann-dev; CMake target
-/// presentpostures::metrics). Cost: building the tree on M points is
+/// presentpostures::metrics): 1.4 (Debian 12) or 1.5 and later, whose
+/// SearchParams became SearchParameters (docs/build.md, "Dependencies"). Cost: building the tree on M points is
 /// O(M log M), each query O(log M) expected, so shape fit of N trace points
 /// against M truth points is O((N + M) log M) and shape coverage (a tree on
 /// the trace) O((N + M) log N); the summaries are O(n) (nth_element).
@@ -43,6 +44,10 @@
 #include <presentpostures/time.hpp>
 #include <type_traits>
 #include <vector>
+
+#if !defined(NANOFLANN_VERSION) || NANOFLANN_VERSION < 0x140
+#error "presentpostures/metrics.hpp needs nanoflann 1.4 or later"
+#endif
 
 namespace presentpostures {
 
@@ -106,11 +111,19 @@ class NearestNeighbourIndex {
     Nearest result{0, std::numeric_limits<Scalar>::infinity()};
     nanoflann::KNNResultSet<Scalar, std::size_t> found(1);
     found.init(&result.index, &result.squared_distance);
-    impl_->tree.findNeighbors(found, query.data(), nanoflann::SearchParams(32, 0.0f));
+    impl_->tree.findNeighbors(found, query.data(), exact_search());
     return result;
   }
 
  private:
+  // eps = 0: exact search. nanoflann 1.5 renamed SearchParams (whose first, ignored,
+  // argument was FLANN's "checks") to SearchParameters(eps, sorted).
+#if NANOFLANN_VERSION < 0x150
+  static nanoflann::SearchParams exact_search() { return nanoflann::SearchParams(32, 0.0f); }
+#else
+  static nanoflann::SearchParameters exact_search() { return nanoflann::SearchParameters(0.0f); }
+#endif
+
   // nanoflann's dataset interface over our own copy of the points.
   struct Adaptor {
     const PointSet<Scalar, Dim>* points;
