@@ -11,7 +11,7 @@
 /// round trip is exact for |t| < 2^22 s (48 days): the two roundings add at
 /// most 1e9 * ulp(t_s)/2 + ulp(t_ns)/2 < 0.5 ns there. Beyond it a time stamp
 /// may come back 1 ns off; the writer counts such samples and puts the count
-/// in the stream footer (<inexact_time_stamps>), so nothing is lost silently.
+/// in the stream footer (`<inexact_time_stamps>`), so nothing is lost silently.
 /// Sensor time stamps (watch milliseconds, Kinect 100 ns ticks) are integers
 /// stored in double channels, exact below 2^53.
 
@@ -122,7 +122,7 @@ inline std::optional<std::string_view> field(const XmlFields& fields, std::strin
 }  // namespace detail
 
 /// Which of our stream kinds a stream header describes (by the
-/// <presentpostures_stream> element of its <desc> and its layout); anything
+/// `<presentpostures_stream>` element of its `<desc>` and its layout); anything
 /// else is `other`. Throws InputError (no position) for a watch stream
 /// without a valid sensor_id.
 inline SessionStream classify_session_stream(std::uint32_t stream_id, const XdfStreamInfo& info) {

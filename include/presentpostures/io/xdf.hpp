@@ -76,7 +76,7 @@ enum class XdfTag : std::uint16_t {
   stream_footer = 6,
 };
 
-/// The value formats XDF defines (the stream header's <channel_format>).
+/// The value formats XDF defines (the stream header's `<channel_format>`).
 enum class XdfFormat : std::uint8_t { float32, double64, string, int8, int16, int32, int64 };
 
 constexpr std::string_view xdf_format_name(XdfFormat format) {
@@ -117,12 +117,12 @@ constexpr std::size_t xdf_value_bytes(XdfFormat format) {
 inline constexpr std::array<std::uint8_t, 16> xdf_boundary_uuid{
     0x43, 0xA5, 0x46, 0xDC, 0xCB, 0xF5, 0x41, 0x0F, 0xB3, 0x0E, 0xD5, 0x46, 0x73, 0x83, 0xCB, 0xE4};
 
-/// Name/text pairs: the writer emits each as <name>text</name>, the reader
+/// Name/text pairs: the writer emits each as `<name>text</name>`, the reader
 /// returns the text-only children of an element this way.
 using XmlFields = std::vector<std::pair<std::string, std::string>>;
 
-/// What a StreamHeader says. `desc` holds extra <desc> children (after
-/// <channels>); readers return every text-only child of <desc>.
+/// What a StreamHeader says. `desc` holds extra `<desc>` children (after
+/// `<channels>`); readers return every text-only child of `<desc>`.
 struct XdfStreamInfo {
   std::string name;
   std::string type;
@@ -552,7 +552,7 @@ class XdfWriter {
   using Clock = std::chrono::steady_clock;
 
   /// Creates (or truncates) `path`, writes the magic and the FileHeader
-  /// (<info><version>1.0</version> + `header_fields`</info>) and flushes.
+  /// (`<info><version>1.0</version>`, `header_fields`, `</info>`) and flushes.
   explicit XdfWriter(const std::string& path, XdfWriterOptions options = {},
                      const XmlFields& header_fields = {})
       : path_(path), options_(options) {
@@ -895,7 +895,7 @@ struct XdfChunk {
   std::uint64_t size = 0;    ///< bytes including the length fields
   std::uint32_t stream_id = 0;
   std::string xml;                        ///< file header, stream header, stream footer
-  XmlFields fields;                       ///< text-only children of <info> (header, footer)
+  XmlFields fields;                       ///< text-only children of `<info>` (header, footer)
   const XdfStreamInfo* stream = nullptr;  ///< the stream's header (tags 3, 4, 6)
 
   // Samples: sample_count samples, each with a time stamp in seconds; a
