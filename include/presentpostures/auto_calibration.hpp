@@ -63,6 +63,7 @@
 /// Cost. The pair step is O(m^2) over m <= max_pair_samples evenly spaced
 /// samples; the other steps are O(n) per iteration.
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>

@@ -14,7 +14,6 @@
 ///   which sign they return.
 
 #include <Eigen/Core>
-#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -22,6 +21,7 @@
 #include <iterator>
 #include <limits>
 #include <optional>
+#include <presentpostures/detail/symmetric_eigen.hpp>
 #include <presentpostures/error.hpp>
 #include <type_traits>
 
@@ -283,9 +283,10 @@ auto average_orientations(const QuaternionRange& quaternions, const WeightRange&
   }
   if (!(total_weight > Scalar(0))) return std::nullopt;
 
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<Scalar, 4, 4>> solver(accumulated);
-  // Eigenvalues are sorted ascending: the last column is the mean.
-  Quaternion<Scalar> mean(Eigen::Matrix<Scalar, 4, 1>(solver.eigenvectors().col(3)));
+  // Eigenvalues are sorted ascending: the last column is the mean. detail::symmetric_eigen,
+  // not Eigen's 4x4 solver, for compile time (detail/symmetric_eigen.hpp).
+  const auto eigen = detail::symmetric_eigen<Scalar, 4>(accumulated);
+  Quaternion<Scalar> mean(Eigen::Matrix<Scalar, 4, 1>(eigen.vectors.col(3)));
   mean.normalize();
   if (mean.w() < Scalar(0)) mean.coeffs() = -mean.coeffs();
 

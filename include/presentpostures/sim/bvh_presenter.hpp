@@ -69,6 +69,7 @@
 /// The motion has no board pattern (pattern() is nullptr), so a replay
 /// prints no Table I.
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
