@@ -42,6 +42,7 @@ function(presentpostures_add_test name)
 endfunction()
 
 presentpostures_add_test(test_quaternion test_quaternion.cpp)
+presentpostures_add_test(test_symmetric_eigen test_symmetric_eigen.cpp)
 presentpostures_add_test(test_calibration test_calibration.cpp)
 presentpostures_add_test(test_auto_calibration test_auto_calibration.cpp SLOW)
 presentpostures_add_test(test_csv test_csv.cpp)
@@ -80,6 +81,13 @@ endif()
 presentpostures_add_test(test_pattern test_pattern.cpp)
 if(TARGET presentpostures::metrics)
   presentpostures_add_test(test_metrics test_metrics.cpp LIBS presentpostures::metrics)
+  # The same tests through nanoflann's 1.5+ API (SearchParameters): by default a stand-in written
+  # for this project (nanoflann_1_5_api/nanoflann.hpp, brute force); point
+  # PRESENTPOSTURES_TEST_NANOFLANN_DIR at a directory holding a real nanoflann.hpp to use that.
+  set(PRESENTPOSTURES_TEST_NANOFLANN_DIR ${CMAKE_CURRENT_SOURCE_DIR}/nanoflann_1_5_api
+      CACHE PATH "Directory of the nanoflann.hpp (1.5 or later) for test_metrics_nanoflann_1_5_api")
+  presentpostures_add_test(test_metrics_nanoflann_1_5_api test_metrics.cpp LIBS presentpostures::metrics)
+  target_include_directories(test_metrics_nanoflann_1_5_api SYSTEM BEFORE PRIVATE ${PRESENTPOSTURES_TEST_NANOFLANN_DIR})
   # A session simulated from the CMU BVH, replayed (the replay needs metrics.hpp).
   presentpostures_add_test(test_bvh_presenter test_bvh_presenter.cpp LIBS presentpostures::metrics)
   # Simulator and replay end to end (sim/, pipeline/: they also need nlohmann_json).
