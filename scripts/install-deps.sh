@@ -13,6 +13,9 @@ packages=(
   nlohmann-json3-dev     # JSON output of the command-line program
   libxdf-dev             # independent XDF reader, tests only
   clang libclang-rt-14-dev  # libFuzzer targets in CI
+  doxygen                # API reference (docs/Doxyfile), CI
+  g++-mingw-w64-x86-64   # Windows cross-compile of the core tests (scripts/mingw_tests.sh), CI
+  wine64                 # runs those Windows tests, CI
 )
 
 missing=()

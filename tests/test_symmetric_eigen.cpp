@@ -30,7 +30,8 @@ void check_decomposition(const Eigen::Matrix<Scalar, N, N>& m, Scalar tolerance)
     CHECK((m * v - eigen.values[i] * v).norm() <= tolerance * norm);
     if (i > 0) CHECK(eigen.values[i - 1] <= eigen.values[i]);
   }
-  CHECK((eigen.vectors.transpose() * eigen.vectors - Eigen::Matrix<Scalar, N, N>::Identity()).norm() <= tolerance);
+  CHECK((eigen.vectors.transpose() * eigen.vectors - Eigen::Matrix<Scalar, N, N>::Identity()).norm() <=
+        tolerance);
 }
 
 template <class Scalar, int N>
@@ -68,7 +69,8 @@ TEST_CASE("symmetric_eigen: the Markley matrix of nearly equal quaternions", "[s
   const Eigen::Vector4d q = Eigen::Vector4d(0.1, -0.7, 0.3, 0.6).normalized();
   Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
   for (int i = 0; i < 100; ++i) {
-    const Eigen::Vector4d qi = (q + Eigen::Vector4d(noise(rng), noise(rng), noise(rng), noise(rng))).normalized();
+    const Eigen::Vector4d qi =
+        (q + Eigen::Vector4d(noise(rng), noise(rng), noise(rng), noise(rng))).normalized();
     m += qi * qi.transpose();
   }
   check_decomposition<double, 4>(m, 1e-14);
@@ -76,7 +78,8 @@ TEST_CASE("symmetric_eigen: the Markley matrix of nearly equal quaternions", "[s
   CHECK(std::abs(std::abs(eigen.vectors.col(3).dot(q)) - 1.0) < 1e-10);
   // Long double oracle for the same matrix.
   const auto reference = symmetric_eigen<long double, 4>(m.cast<long double>());
-  CHECK(std::abs(static_cast<double>(std::abs(reference.vectors.col(3).dot(eigen.vectors.col(3).cast<long double>()))) -
+  CHECK(std::abs(static_cast<double>(
+                     std::abs(reference.vectors.col(3).dot(eigen.vectors.col(3).cast<long double>()))) -
                  1.0) < 1e-14);
 }
 

@@ -122,8 +122,10 @@ class HeadingCorrection {
     // Rotation about +y taking b's heading onto a's: angle of b to a in the x-z plane.
     const double measured = std::atan2(b.z(), b.x()) - std::atan2(a.z(), a.x());
     const double gain = detail::correction_gain(dt, horizontal, seen_, time_constant_s_, prior_weight_s_);
-    heading_ += gain * std::remainder(measured - heading_, 2 * M_PI);
-    heading_ = std::remainder(heading_, 2 * M_PI);
+    // 2 pi spelled out: M_PI is POSIX, not ISO C++ (MSVC and mingw -std=c++17 lack it).
+    constexpr double two_pi = 6.283185307179586476925286766559;
+    heading_ += gain * std::remainder(measured - heading_, two_pi);
+    heading_ = std::remainder(heading_, two_pi);
   }
 
   double heading_rad() const { return heading_; }

@@ -14,10 +14,11 @@
 /// Nearest neighbours come from a nanoflann kd-tree (exact search, eps = 0),
 /// so this header needs nanoflann (Debian libnanoflann-dev; CMake target
 /// presentpostures::metrics): 1.4 (Debian 12) or 1.5 and later, whose
-/// SearchParams became SearchParameters (docs/build.md, "Dependencies"). Cost: building the tree on M points is
-/// O(M log M), each query O(log M) expected, so shape fit of N trace points
-/// against M truth points is O((N + M) log M) and shape coverage (a tree on
-/// the trace) O((N + M) log N); the summaries are O(n) (nth_element).
+/// SearchParams became SearchParameters (docs/build.md, "Dependencies").
+/// Cost: building the tree on M points is O(M log M), each query O(log M)
+/// expected, so shape fit of N trace points against M truth points is
+/// O((N + M) log M) and shape coverage (a tree on the trace) O((N + M) log N);
+/// the summaries are O(n) (nth_element).
 /// "Expected" matters: a query visits every indexed point that is about as
 /// close as its nearest one, so a truth outline quantised far finer than the
 /// trace's distance from it (1e5 points 16 um apart, trace 3 cm off) costs

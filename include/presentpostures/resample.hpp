@@ -324,7 +324,7 @@ class SlerpBatcher {
 
  private:
   Block block_;
-  Quaternion<Scalar>* destinations_[lanes] = {};
+  Quaternion<Scalar>* destinations_[static_cast<std::size_t>(lanes)] = {};
   int used_ = 0;
 };
 
@@ -376,7 +376,7 @@ class BlockTimes {
  private:
   std::int64_t step_;
   std::int64_t first_ = 0;
-  std::int64_t table_[lanes];
+  std::int64_t table_[static_cast<std::size_t>(lanes)];
 #ifdef PRESENTPOSTURES_RESAMPLE_AVX512
   __m512i steps_;
 #endif
@@ -494,7 +494,7 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
   constexpr std::uint8_t exact = 1, too_far = 2;
   Block staged[blocks];
   for (Block& block : staged) block.clear();
-  std::uint8_t kind[batch];
+  std::uint8_t kind[static_cast<std::size_t>(batch)];
   detail::HemisphereChain<Scalar> chain;
   auto cursor = grid.cursor(first_frame + static_cast<std::int64_t>(inside_begin));
   // First sample with time > t_k; inside, 1 <= n < sample_count.
@@ -618,8 +618,8 @@ std::optional<std::int64_t> last_frame(const FrameGrid& grid,
   return grid.last_at_or_before(*latest);
 }
 
-/// Multi-rate, multi-channel batch resampling of frames first_frame ..
-/// first_frame + frame_count - 1.
+/// Multi-rate, multi-channel batch resampling of the frames from first_frame
+/// to first_frame + frame_count - 1.
 template <class Scalar>
 ResampledFrames<Scalar> resample(const FrameGrid& grid,
                                  const std::vector<OrientationSeries<Scalar>>& channels,

@@ -47,7 +47,8 @@ SymmetricEigen<Scalar, N> symmetric_eigen(const Eigen::Matrix<Scalar, N, N>& mat
         if (a(p, q) == Scalar(0)) continue;
         // J = [c s; -s c] in rows and columns p, q; J^T A J has a zero at (p, q).
         const Scalar tau = (a(q, q) - a(p, p)) / (Scalar(2) * a(p, q));
-        const Scalar t = (tau >= Scalar(0) ? Scalar(1) : Scalar(-1)) / (std::abs(tau) + std::hypot(Scalar(1), tau));
+        const Scalar t =
+            (tau >= Scalar(0) ? Scalar(1) : Scalar(-1)) / (std::abs(tau) + std::hypot(Scalar(1), tau));
         const Scalar c = Scalar(1) / std::hypot(Scalar(1), t);
         const Scalar s = t * c;
         for (int k = 0; k < N; ++k) {

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Every public header alone in its own translation unit, with strict warnings as errors:
+#   bash scripts/check_headers.sh [compiler...]        (default: g++ clang++; C++17 and C++20)
+# The headers are found by a glob (include/presentpostures/**/*.hpp), so a new header is
+# checked without editing a list. A TU is the header's include plus, if present,
+# tests/headers/<header path>.inc: code that instantiates the header's main templates (a
+# warning inside a template shows only when it is instantiated). Headers that need optional
+# dependencies (nanoflann, nlohmann-json) find them in the default system include path,
+# where Debian installs them; Eigen comes from pkg-config, as -isystem.
+# PRESENTPOSTURES_JOBS (default 2) compiles run at once. Exits 1 if any TU fails.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+compilers=("$@")
+[ ${#compilers[@]} -gt 0 ] || compilers=(g++ clang++)
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+
+eigen_dir=$(pkg-config --cflags-only-I eigen3 | sed 's/^ *-I//; s/ .*//')
+export root work eigen_dir
+
+check_one() {
+  local compiler=$1 standard=$2 header=$3
+  local name tu log
+  name=$(echo "$header" | tr '/.' '__')
+  tu="$work/${name}.cpp"
+  [ -f "$tu" ] || bash "$root/scripts/header_tu.sh" "$header" >"$tu"
+  log="$work/${name}_${compiler}_${standard}.log"
+  if "$compiler" -std="$standard" -fsyntax-only -Wall -Wextra -Wpedantic -Wshadow -Wconversion \
+    -Wsign-conversion -Werror -I"$root/include" -isystem "$eigen_dir" "$tu" >"$log" 2>&1; then
+    echo "ok   $compiler $standard $header"
+  else
+    echo "FAIL $compiler $standard $header"
+    head -40 "$log"
+    return 1
+  fi
+}
+export -f check_one
+
+headers=$(cd "$root/include" && find presentpostures -name '*.hpp' | sort)
+for header in $headers; do bash "$root/scripts/header_tu.sh" "$header" >"$work/$(echo "$header" | tr '/.' '__').cpp"; done
+status=0
+for compiler in "${compilers[@]}"; do
+  for standard in c++17 c++20; do
+    for header in $headers; do echo "$compiler $standard $header"; done
+  done
+done | xargs -P "${PRESENTPOSTURES_JOBS:-2}" -L 1 bash -c 'check_one "$@"' _ | tee "$work/results.txt" || status=1
+echo "headers: $(echo "$headers" | wc -w), compilers: ${compilers[*]}, standards: c++17 c++20," \
+  "$(grep -c '^ok' "$work/results.txt") passed, $(grep -c '^FAIL' "$work/results.txt" || true) failed"
+exit $status

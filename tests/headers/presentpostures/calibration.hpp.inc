@@ -1,0 +1,7 @@
+// Instantiates the header's main templates (scripts/header_tu.sh).
+template class presentpostures::CalibratedSensor<double>;
+template class presentpostures::CalibratedSensor<float>;
+inline presentpostures::OffsetEstimate<double> presentpostures_check_calibration(
+    const std::vector<presentpostures::Quaterniond>& window) {
+  return presentpostures::estimate_coordinate_offset(window, presentpostures::CalibrationOptions<double>{});
+}

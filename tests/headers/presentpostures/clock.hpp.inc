@@ -1,0 +1,4 @@
+// Instantiates the header's main templates (scripts/header_tu.sh).
+inline bool presentpostures_check_clock(const std::vector<presentpostures::ClockPacket>& packets) {
+  return presentpostures::estimate_start_time(packets).has_value();
+}
