@@ -25,7 +25,7 @@ endif()
 option(PRESENTPOSTURES_BUILD_TESTS "Build the tests" ${PRESENTPOSTURES_IS_TOP_LEVEL})
 option(PRESENTPOSTURES_BUILD_EXAMPLES "Build the presentpostures command-line program" ${PRESENTPOSTURES_IS_TOP_LEVEL})
 option(PRESENTPOSTURES_BUILD_BENCHMARKS "Build the benchmarks" ${PRESENTPOSTURES_IS_TOP_LEVEL})
-option(PRESENTPOSTURES_NATIVE "Build our own targets with -march=native (faster SIMD paths, not portable)" OFF)
+option(PRESENTPOSTURES_NATIVE "Build our own targets with -march=native (not needed for speed: kernels are chosen at run time)" OFF)
 option(PRESENTPOSTURES_BUILD_FUZZERS "Build the libFuzzer targets in tests/fuzz (clang)" OFF)
 option(PRESENTPOSTURES_WERROR "Treat warnings as errors on our own targets" OFF)
 
@@ -38,6 +38,9 @@ target_include_directories(presentpostures INTERFACE
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_compile_features(presentpostures INTERFACE cxx_std_17)
 target_link_libraries(presentpostures INTERFACE Eigen3::Eigen)
+# One ABI whatever the -m flags of each translation unit (include/presentpostures/detail/eigen_abi.hpp,
+# docs/kernels.md): Eigen's alignment of fixed-size types must not depend on the instruction set.
+target_compile_definitions(presentpostures INTERFACE EIGEN_MAX_ALIGN_BYTES=16)
 
 # presentpostures::metrics: the core plus nanoflann, for metrics.hpp only.
 # Optional: without nanoflann the core target is unchanged and the metrics

@@ -4,14 +4,18 @@
 // Two workloads: "down" = an irregular 100 Hz stream onto a 60 Hz grid (about
 // one new sample interval per frame, the hard case), "up" = an irregular
 // 50 Hz stream onto a 120 Hz grid. Then the streaming resampler's cost per
-// pushed sample and per emitted frame.
+// pushed sample and per emitted frame. The label names the workload and the
+// slerp kernel that ran (kernel.hpp; PRESENTPOSTURES_KERNEL=portable|avx2|avx512
+// forces one), which is also in the context header as resample_kernel.
 //
 //   build-*/benchmarks/bench_resample --benchmark_counters_tabular=true
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
+#include <presentpostures/kernel.hpp>
 #include <presentpostures/resample.hpp>
 #include <random>
+#include <string>
 #include <vector>
 
 namespace {
@@ -65,7 +69,8 @@ struct Setup {
 
 template <class Scalar>
 void report(benchmark::State& state, std::size_t frames) {
-  state.SetLabel(workloads[state.range(0)].name);
+  state.SetLabel(std::string(workloads[state.range(0)].name) + " " +
+                 presentpostures::to_string(presentpostures::active_resample_kernel()));
   state.counters["frames_per_s"] = benchmark::Counter(
       static_cast<double>(frames) * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
@@ -162,4 +167,12 @@ BENCHMARK_TEMPLATE(BM_Copy, float)->Arg(0)->Arg(1)->ArgName("workload");
 BENCHMARK_TEMPLATE(BM_Streaming, double)->Arg(0)->Arg(1)->ArgName("workload");
 BENCHMARK_TEMPLATE(BM_Streaming, float)->Arg(0)->Arg(1)->ArgName("workload");
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::AddCustomContext("resample_kernel",
+                              presentpostures::to_string(presentpostures::active_resample_kernel()));
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -3,7 +3,9 @@
 #include <cmath>
 #include <fstream>
 #include <limits>
+#include <cstdlib>
 #include <presentpostures/io/csv.hpp>
+#include <presentpostures/kernel.hpp>
 #include <presentpostures/resample.hpp>
 #include <random>
 #include <string>
@@ -15,6 +17,30 @@ using namespace std::chrono_literals;
 namespace {
 
 using QuaternionL = Eigen::Quaternion<long double>;
+
+/// The kernels the suite runs: the one PRESENTPOSTURES_KERNEL names (CI runs
+/// the suite once per kernel the CPU has, so one that is missing fails),
+/// else every kernel this CPU has.
+std::vector<ResampleKernel> kernels_under_test() {
+  const char* requested = std::getenv("PRESENTPOSTURES_KERNEL");
+  if (requested == nullptr || *requested == '\0') return supported_resample_kernels();
+  const auto kernel = parse_resample_kernel(requested);
+  REQUIRE(kernel);
+  REQUIRE(resample_kernel_supported(*kernel));
+  return {*kernel};
+}
+
+}  // namespace
+
+/// Runs the rest of the test case once per kernel under test (a Catch2
+/// generator), with that kernel active.
+#define EACH_KERNEL()                                                                   \
+  const ResampleKernel kernel_under_test = GENERATE(from_range(kernels_under_test())); \
+  REQUIRE(use_resample_kernel(kernel_under_test));                                      \
+  REQUIRE(active_resample_kernel() == kernel_under_test);                               \
+  INFO("kernel " << to_string(kernel_under_test))
+
+namespace {
 
 template <class Scalar>
 QuaternionL to_long(const Quaternion<Scalar>& q) {
@@ -136,6 +162,7 @@ std::pair<long double, long double> kernel_deviation(std::size_t pairs) {
 }  // namespace
 
 TEST_CASE("fast slerp kernel matches long double slerp on 1e6 pairs incl. edge cases", "[resample][kernel]") {
+  EACH_KERNEL();
 #ifdef NDEBUG
   constexpr std::size_t pairs = 1'000'000;
 #else
@@ -143,13 +170,67 @@ TEST_CASE("fast slerp kernel matches long double slerp on 1e6 pairs incl. edge c
 #endif
   const auto [double_angle, double_norm] = kernel_deviation<double>(pairs);
   const auto [float_angle, float_norm] = kernel_deviation<float>(pairs);
-  WARN("max deviation from long double slerp: double "
+  WARN(to_string(kernel_under_test) << " kernel: max deviation from long double slerp: double "
        << double(double_angle) << " rad (norm error " << double(double_norm) << "), float "
        << double(float_angle) << " rad (norm error " << double(float_norm) << ")");
   CHECK(double_angle < 1e-12L);
   CHECK(double_norm < 1e-14L);
   CHECK(float_angle < 2e-6L);
   CHECK(float_norm < 1e-6L);
+}
+
+TEST_CASE("kernels: names, selection, refusal of kernels the CPU lacks, agreement", "[resample][kernel]") {
+  for (ResampleKernel kernel : {ResampleKernel::portable, ResampleKernel::avx2, ResampleKernel::avx512})
+    CHECK(parse_resample_kernel(to_string(kernel)) == kernel);
+  CHECK_FALSE(parse_resample_kernel("sse2"));
+  CHECK_FALSE(parse_resample_kernel(""));
+  const std::vector<ResampleKernel> supported = supported_resample_kernels();
+  REQUIRE(supported.front() == ResampleKernel::portable);
+  CHECK(best_resample_kernel() == supported.back());
+  std::string names;
+  for (ResampleKernel kernel : supported) names += std::string(" ") + to_string(kernel);
+  WARN("kernels this CPU runs:" << names);
+  for (ResampleKernel kernel : {ResampleKernel::avx2, ResampleKernel::avx512}) {
+    if (resample_kernel_supported(kernel)) continue;
+    const ResampleKernel before = active_resample_kernel();
+    CHECK_FALSE(use_resample_kernel(kernel));
+    CHECK(active_resample_kernel() == before);
+  }
+  // Every kernel computes the same math: on the same blocks, results agree
+  // to within rounding. Not at a half turn (a.b within rounding of 0): there
+  // the two shortest paths are both right, and which one a kernel takes
+  // depends on the last bit of its |b - a| and |b + a| (with or without FMA).
+  std::mt19937_64 rng(77);
+  detail::SlerpBlock<double> portable_block, block;
+  constexpr int lanes = detail::SlerpBlock<double>::lanes;
+  std::size_t half_turns = 0;
+  for (int round = 0; round < 200; ++round) {
+    for (int lane = 0; lane < lanes; ++lane) {
+      const Case c = random_case(rng, static_cast<std::size_t>(round * lanes + lane));
+      detail::set_lane(portable_block, lane, c.a, c.b, static_cast<std::int64_t>(c.t * 1e9), 1'000'000'000);
+    }
+    REQUIRE(use_resample_kernel(ResampleKernel::portable));
+    detail::slerp_block(portable_block);
+    for (ResampleKernel kernel : supported) {
+      INFO("kernel " << to_string(kernel));
+      block = portable_block;
+      REQUIRE(use_resample_kernel(kernel));
+      detail::slerp_block(block);
+      for (int lane = 0; lane < lanes; ++lane) {
+        const double dot = detail::lane_input_a(block, lane).coeffs().dot(
+            Quaterniond(block.bw(lane), block.bx(lane), block.by(lane), block.bz(lane)).coeffs());
+        if (std::abs(dot) < 1e-9) {
+          ++half_turns;
+          continue;
+        }
+        CHECK(angular_distance(detail::lane_result(block, lane), detail::lane_result(portable_block, lane)) <
+              1e-13);
+      }
+    }
+  }
+  // random_case's family 6 (exact half turns) and the closest of family 5: about 15% of the lanes.
+  CHECK(half_turns < 200 * lanes / 5 * supported.size());
+  REQUIRE(use_resample_kernel(best_resample_kernel()));
 }
 
 namespace {
@@ -275,6 +356,7 @@ TEST_CASE("eq. (5): grid times are exact, also for rational frame times", "[resa
 
 TEMPLATE_TEST_CASE("batch resampling matches a long double oracle on random irregular streams", "[resample]",
                    double, float) {
+  EACH_KERNEL();
   using Scalar = TestType;
   const long double tolerance = std::is_same_v<Scalar, double> ? 1e-12L : 2e-6L;
   std::mt19937_64 rng(77);
@@ -322,6 +404,7 @@ TEMPLATE_TEST_CASE("batch resampling matches a long double oracle on random irre
 
 TEMPLATE_TEST_CASE("streaming and batch give bit-identical frames, multi-rate and multi-channel",
                    "[resample]", double, float) {
+  EACH_KERNEL();
   using Scalar = TestType;
   std::mt19937_64 rng(123);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
@@ -381,19 +464,13 @@ TEMPLATE_TEST_CASE("streaming and batch give bit-identical frames, multi-rate an
   }
 }
 
-// With PRESENTPOSTURES_NATIVE on an AVX-512 machine, resample_channel stages
-// and emits frames a vector at a time and falls back to one frame at a time
-// for dense input, gap frames and hemisphere tests too close to call; the
-// streaming resampler always goes one frame at a time. These streams force
-// each fallback next to the vector path, and the two must agree bit for bit.
-TEMPLATE_TEST_CASE("batch and streaming agree bit for bit where the vector path falls back", "[resample]",
+// Streams that stress the batch staging (dense bursts, gaps on a rational
+// grid, half turns whose hemisphere test is a dot of about 0): batch and
+// streaming must still agree bit for bit, per kernel.
+TEMPLATE_TEST_CASE("batch and streaming agree bit for bit on dense bursts, gaps and half turns", "[resample]",
                    double, float) {
+  EACH_KERNEL();
   using Scalar = TestType;
-#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
-  WARN("this build runs resample_channel's AVX-512 staging and output");
-#else
-  WARN("this build runs resample_channel's portable path (one frame at a time around the SIMD kernel)");
-#endif
   std::mt19937_64 rng(2024);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   struct Scenario {
@@ -474,6 +551,7 @@ TEMPLATE_TEST_CASE("batch and streaming agree bit for bit where the vector path 
 }
 
 TEST_CASE("edges: no extrapolation, exact sample hits, one sample, gaps, refused samples", "[resample]") {
+  EACH_KERNEL();
   const Quaterniond a = Quaterniond::Identity();
   const Quaterniond b(Eigen::AngleAxisd(1.0, Eigen::Vector3d::UnitZ()));
   const Quaterniond c(Eigen::AngleAxisd(2.0, Eigen::Vector3d::UnitZ()));
@@ -537,6 +615,7 @@ TEST_CASE("edges: no extrapolation, exact sample hits, one sample, gaps, refused
 }
 
 TEST_CASE("antipodal and near-identical neighbours stay exact through the resampler", "[resample]") {
+  EACH_KERNEL();
   OrientationSeriesd series;
   const Quaterniond q(Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized()));
   series.push(0ms, q);
@@ -555,6 +634,7 @@ TEST_CASE("antipodal and near-identical neighbours stay exact through the resamp
 }
 
 TEST_CASE("a lagging channel is bounded by max_pending_frames and marked missing", "[resample]") {
+  EACH_KERNEL();
   StreamingResamplerd streaming(FrameGrid(Nanoseconds(0), 10ms), 2, {GapPolicy{}, 0, 50});
   for (int i = 0; i <= 200; ++i) streaming.push(0, std::chrono::milliseconds(5 * i), Quaterniond::Identity());
   CHECK(streaming.missing_frames() > 0);
@@ -600,6 +680,7 @@ double degrees(long double radians) {
 }  // namespace
 
 TEST_CASE("BROAD 285.7 Hz optical truth: downsample to irregular 30 Hz, resample back", "[resample][data]") {
+  EACH_KERNEL();
   const Recording truth = read_broad();
   REQUIRE(truth.times.size() == 52518);
   // 3.5 ms per sample, exactly.
@@ -694,6 +775,7 @@ TEST_CASE("BROAD 285.7 Hz optical truth: downsample to irregular 30 Hz, resample
 }
 
 TEST_CASE("Kinect RelativeTime ticks (laban): a dropped frame, through the 30 Hz grid", "[resample][data]") {
+  EACH_KERNEL();
   std::ifstream file(data_path("laban_kinect_drawlines.csv"));
   REQUIRE(file);
   std::vector<Nanoseconds> times;
@@ -746,6 +828,7 @@ TEST_CASE("Kinect RelativeTime ticks (laban): a dropped frame, through the 30 Hz
 
 TEST_CASE("Android rotation-vector timestamps (epoch ms, jitter) through grid and resampler",
           "[resample][data]") {
+  EACH_KERNEL();
   std::ifstream file(data_path("android_rotvec_digit0.csv"));
   REQUIRE(file);
   io::CsvReader csv(file, "android_rotvec_digit0.csv");

@@ -1,4 +1,5 @@
 // presentpostures resample INPUT.csv --frame-ms F [--start-ms S] [--max-gap-ms G] [-o OUTPUT.csv]
+//                          [--kernel portable|avx2|avx512]
 //
 // Eqs. (5)-(6) on one orientation stream. INPUT: header t_ms,w,x,y,z, one
 // sample per line, t_ms decimal milliseconds, strictly increasing. OUTPUT
@@ -8,6 +9,10 @@
 // decimal), the quaternion with %.17g; frames the gap policy invalidates
 // (--max-gap-ms) are nan in all four quaternion columns. Output quaternions
 // are unit and each on the previous output frame's hemisphere.
+//
+// The slerp kernel (docs/kernels.md) is the fastest this CPU runs, or the
+// one --kernel (or the environment variable PRESENTPOSTURES_KERNEL) names;
+// after a successful run one line on stderr says which ran.
 //
 // Malformed input throws InputError (exit 2, one line on stderr). Nothing is
 // written until the whole output is known: stdout gets it in one piece, -o
@@ -21,6 +26,7 @@
 #include <memory>
 #include <optional>
 #include <presentpostures/io/csv.hpp>
+#include <presentpostures/kernel.hpp>
 #include <presentpostures/resample.hpp>
 #include <string>
 #include <system_error>
@@ -163,6 +169,7 @@ void run(const ResampleOptions& options) {
   } else {
     write_atomically(options.output, out);
   }
+  std::fprintf(stderr, "presentpostures resample: slerp kernel %s\n", to_string(active_resample_kernel()));
 }
 
 }  // namespace
@@ -179,6 +186,9 @@ void register_resample(CLI::App& app) {
       "--max-gap-ms", options->max_gap_ms,
       "frames whose bracketing samples are further apart are nan (default: interpolate any gap)");
   command->add_option("-o,--output", options->output, "output CSV (default: stdout)");
+  command->add_option("--kernel", options->kernel,
+                      "slerp kernel: portable, avx2 or avx512 (default: the fastest this CPU runs, or "
+                      "PRESENTPOSTURES_KERNEL)");
   command->callback([options] { run(*options); });
 }
 

@@ -41,6 +41,7 @@
 #include <cstdint>
 #include <limits>
 #include <optional>
+#include <presentpostures/detail/int128.hpp>
 #include <presentpostures/error.hpp>
 #include <presentpostures/time.hpp>
 #include <vector>
@@ -178,7 +179,7 @@ struct ClockDiagnostics {
 };
 
 namespace detail {
-__extension__ typedef __int128 clock_int128;
+using clock_int128 = Int128;
 
 struct HullPoint {
   std::int64_t x, y;  // relative to the segment origin, ns

@@ -22,6 +22,7 @@
 #include <iterator>
 #include <limits>
 #include <optional>
+#include <presentpostures/detail/eigen_abi.hpp>
 #include <presentpostures/error.hpp>
 #include <type_traits>
 

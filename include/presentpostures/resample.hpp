@@ -12,7 +12,9 @@
 ///   with t_{n-1} <= t_k < t_n: per channel, shortest path, every sample put
 ///   on its predecessor's hemisphere when it is added, computed by the
 ///   branch-free SIMD kernel in detail/slerp_kernel.hpp (within 1e-12 rad of
-///   exact slerp for double, 2e-6 rad for float; tests/test_resample.cpp).
+///   exact slerp for double, 2e-6 rad for float; tests/test_resample.cpp),
+///   in the version for the CPU's instruction set chosen at run time
+///   (kernel.hpp, docs/kernels.md).
 ///
 /// Edges, stated once for every entry point:
 /// - A frame exactly at a sample time is that sample (bit for bit). Frames
@@ -37,8 +39,8 @@
 #include <limits>
 #include <numeric>
 #include <optional>
-#include <presentpostures/detail/resample_avx512.hpp>
-#include <presentpostures/detail/slerp_kernel.hpp>
+#include <presentpostures/detail/int128.hpp>
+#include <presentpostures/detail/slerp_dispatch.hpp>
 #include <presentpostures/error.hpp>
 #include <presentpostures/quaternion.hpp>
 #include <presentpostures/time.hpp>
@@ -48,26 +50,26 @@
 namespace presentpostures {
 
 namespace detail {
-__extension__ typedef __int128 int128;
+using int128 = Int128;
 
-inline std::int64_t floor_div(int128 numerator, int128 denominator) {
-  constexpr int128 small = std::numeric_limits<std::int64_t>::max();
-  if (numerator <= small && numerator >= -small && denominator <= small && denominator >= -small) {
+inline std::int64_t floor_div(int128 numerator, std::int64_t denominator) {
+  constexpr std::int64_t small = std::numeric_limits<std::int64_t>::max();
+  if (numerator <= small && numerator >= -small) {
     // The common case in 64-bit arithmetic (a 128-bit division is a library call).
     const auto n = static_cast<std::int64_t>(numerator);
-    const auto d = static_cast<std::int64_t>(denominator);
+    const std::int64_t d = denominator;
     std::int64_t q = n / d;
     if ((n % d != 0) && ((n < 0) != (d < 0))) --q;
     return q;
   }
   int128 quotient = numerator / denominator;
-  if ((numerator % denominator != 0) && ((numerator < 0) != (denominator < 0))) --quotient;
+  if ((numerator % denominator != 0) && ((numerator < 0) != (denominator < 0))) quotient = quotient - 1;
   PRESENTPOSTURES_ASSERT(quotient >= std::numeric_limits<std::int64_t>::min() &&
                              quotient <= std::numeric_limits<std::int64_t>::max(),
                          "frame index or time out of int64 range");
   return static_cast<std::int64_t>(quotient);
 }
-inline std::int64_t ceil_div(int128 numerator, int128 denominator) {
+inline std::int64_t ceil_div(int128 numerator, std::int64_t denominator) {
   return -floor_div(-numerator, denominator);
 }
 }  // namespace detail
@@ -351,11 +353,7 @@ template <int lanes>
 class BlockTimes {
  public:
   explicit BlockTimes(const FrameGrid& grid)
-      : step_(grid.period_denominator() == 1 ? grid.period_numerator_ns() : 0) {
-#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
-    steps_ = _mm512_mullo_epi64(_mm512_setr_epi64(0, 1, 2, 3, 4, 5, 6, 7), _mm512_set1_epi64(step_));
-#endif
-  }
+      : step_(grid.period_denominator() == 1 ? grid.period_numerator_ns() : 0) {}
   /// The next `count` frames of cursor, which moves past them.
   void take(FrameGrid::Cursor& cursor, int count) {
     first_ = cursor.time().count();
@@ -363,23 +361,11 @@ class BlockTimes {
     for (int lane = 0; lane < count; ++lane, cursor.next()) table_[lane] = cursor.time().count();
   }
   std::int64_t operator[](int lane) const { return step_ != 0 ? first_ + lane * step_ : table_[lane]; }
-#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
-  /// Frames lane..lane+7. Element by element from the table: a vector load
-  /// of just-stored scalars would stall on store forwarding.
-  __m512i group(int lane) const {
-    if (step_ != 0) return _mm512_add_epi64(_mm512_set1_epi64(first_ + lane * step_), steps_);
-    const std::int64_t* t = table_ + lane;
-    return _mm512_setr_epi64(t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7]);
-  }
-#endif
 
  private:
   std::int64_t step_;
   std::int64_t first_ = 0;
   std::int64_t table_[lanes];
-#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
-  __m512i steps_;
-#endif
 };
 
 /// Output hemisphere continuity: each valid frame is put on the previous
@@ -501,20 +487,6 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
   std::size_t n =
       static_cast<std::size_t>(std::upper_bound(times, times + sample_count, cursor.time()) - times);
   detail::BlockTimes<lanes> frame_time(grid);
-#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
-  const auto stage_frames_avx512 = [&](int lane, Block& block, std::uint8_t* lane_kind) {
-    constexpr int eight = detail::avx512::group;
-    if constexpr (std::is_same_v<Scalar, double>) {
-      return detail::avx512::stage_frames(frame_time.group(lane), frame_time[lane + eight - 1], times,
-                                          samples, sample_count, n, max_gap, block, lane, lane_kind);
-    } else {
-      const __m512i t[2] = {frame_time.group(lane), frame_time.group(lane + eight)};
-      const std::int64_t last_time[2] = {frame_time[lane + eight - 1], frame_time[lane + 2 * eight - 1]};
-      return detail::avx512::stage_frames(t, last_time, times, samples, sample_count, n, max_gap, block, lane,
-                                          lane_kind);
-    }
-  };
-#endif
   for (std::size_t base = inside_begin; base < inside_end; base += batch) {
     const int count = static_cast<int>(std::min<std::size_t>(batch, inside_end - base));
     // Phase 1: merge walk of frames and samples, every frame staged (no
@@ -524,16 +496,6 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
       const int used = std::min(lanes, count - first);
       frame_time.take(cursor, used);
       for (int lane = 0; lane < used; ++lane) {
-#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
-        constexpr int group = detail::avx512::Lanes<Scalar>::frames;
-        if (lane % group == 0 && lane + group <= used) {
-          const int done = stage_frames_avx512(lane, block, kind + first + lane);
-          if (done > 0) {
-            lane += done - 1;
-            continue;
-          }
-        }
-#endif
         const std::int64_t t = frame_time[lane];
         detail::advance_bracket(times, sample_count, n, t);
         const std::int64_t t0 = times[n - 1].count();
@@ -551,15 +513,6 @@ void resample_channel(const FrameGrid& grid, std::int64_t first_frame, std::size
       for (int lane = 0; lane < used; ++lane) {
         const int i = first + lane;
         const std::size_t frame = (base + static_cast<std::size_t>(i)) * out_stride;
-#ifdef PRESENTPOSTURES_RESAMPLE_AVX512
-        constexpr int group = detail::avx512::Lanes<Scalar>::frames;
-        if (lane % group == 0 && lane + group <= used &&
-            detail::avx512::emit_group(block, lane, kind + i, chain.last_raw(), chain.sign(), out + frame,
-                                       status + frame, FrameStatus::valid, out_stride)) {
-          lane += group - 1;
-          continue;
-        }
-#endif
         if (kind[i] == too_far) {
           status[frame] = FrameStatus::gap;
           out[frame] = nan;

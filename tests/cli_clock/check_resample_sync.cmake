@@ -58,6 +58,14 @@ file(READ "${WORK}/out.csv" written)
 if(NOT written STREQUAL good_stdout)
   message(SEND_ERROR "resample -o: file differs from stdout output")
 endif()
+expect("resample: the kernel that ran is named on stderr" 0 ARGS resample "${WORK}/good.csv" --frame-ms 5
+       STDERR "^presentpostures resample: slerp kernel (portable|avx2|avx512)\n$")
+expect("resample: --kernel portable gives the same frames within rounding" 0
+       ARGS resample "${WORK}/good.csv" --frame-ms 5 --kernel portable
+       STDOUT "^t_ms,w,x,y,z\n0,1,0,0,0\n5,0.98078528040323[0-9]*,0,0,0.19509032201612[0-9]*\n"
+       STDERR "slerp kernel portable\n$")
+expect("resample: unknown --kernel" 2 ARGS resample "${WORK}/good.csv" --frame-ms 5 --kernel sse9
+       STDERR "--kernel: 'sse9' is not portable, avx2 or avx512")
 file(WRITE "${WORK}/header_only.csv" "t_ms,w,x,y,z\n")
 expect("resample: no samples, no frames" 0 ARGS resample "${WORK}/header_only.csv" --frame-ms 5 STDOUT "^t_ms,w,x,y,z\n$")
 

@@ -2,9 +2,11 @@
 
 /// The fast slerp kernel behind resample.hpp: eq. (6) for a block of
 /// independent (a, b, t) triples in structure-of-arrays layout, branch-free,
-/// written with Eigen fixed-size arrays so Eigen's packet math vectorises it
-/// with whatever SIMD the build enables (SSE2 by default on x86-64; AVX2 or
-/// AVX-512 with PRESENTPOSTURES_NATIVE). No libm call, no acos.
+/// no libm call, no acos. Three implementations of the same math, chosen at
+/// run time (kernel.hpp, docs/kernels.md): slerp_block_portable below (Eigen
+/// packet math for whatever the translation unit is compiled for, SSE2 by
+/// default on x86-64) and the AVX2 + FMA and AVX-512 kernels of
+/// slerp_kernel_x86.hpp, compiled with target attributes in every build.
 ///
 /// Math, for unit a and b with a.b >= 0 (else -b is used), theta the
 /// 4-D angle between them (the half rotation angle), theta in [0, pi/2]:
@@ -18,21 +20,29 @@
 /// is ever clamped, and nothing divides by sin(theta).
 /// atan(tau)/tau and sinc are near-minimax polynomials (see SlerpSeries).
 ///
-/// Every lane goes through the same instructions and the block function is
+/// Every lane goes through the same instructions and the block functions are
 /// never inlined, so a frame gets bit-identical values whether it is computed
-/// in a full block (batch) or alone in a block (streaming).
+/// in a full block (batch) or alone in a block (streaming), for a given
+/// kernel.
+///
+/// ABI: SlerpBlock's layout is the same whatever the instruction set
+/// (128-byte columns, no Eigen alignment), so translation units built with
+/// different -m flags agree on it.
 
 #include <Eigen/Core>
 #include <cstddef>
+#include <presentpostures/detail/eigen_abi.hpp>
+#include <presentpostures/kernel.hpp>
 
 namespace presentpostures::detail {
 
-/// Lanes per block: four SIMD packets, enough independent work to hide the
-/// square root and division latencies, small enough that the compiler
-/// inlines all of Eigen's expression code.
+/// Lanes per block: 128 bytes per column (16 double, 32 float), four
+/// 256-bit or two 512-bit vectors, enough independent work to hide the
+/// square root and division latencies. Fixed, not derived from the build's
+/// SIMD width, so that the layout is one ABI.
 template <class Scalar>
 struct SlerpKernelTraits {
-  static constexpr int lanes = 4 * Eigen::internal::packet_traits<Scalar>::size;
+  static constexpr int lanes = static_cast<int>(128 / sizeof(Scalar));
 };
 
 /// One block of inputs and outputs. a and b must be unit (either hemisphere);
@@ -40,9 +50,12 @@ struct SlerpKernelTraits {
 /// Unused lanes must hold valid inputs too (the fillers copy lane 0 or use
 /// the identity), so no lane ever computes NaN.
 template <class Scalar>
-struct SlerpBlock {
+struct alignas(64) SlerpBlock {
   static constexpr int lanes = SlerpKernelTraits<Scalar>::lanes;
-  using Lane = Eigen::Array<Scalar, lanes, 1>;
+  /// DontAlign: Eigen's alignment of fixed-size arrays depends on the
+  /// instruction set (EIGEN_MAX_STATIC_ALIGN_BYTES); the struct's alignas
+  /// aligns every column to 64 bytes in any build.
+  using Lane = Eigen::Array<Scalar, lanes, 1, Eigen::DontAlign>;
   Lane aw, ax, ay, az;
   Lane bw, bx, by, bz;
   Lane t_numerator, t_denominator;
@@ -112,13 +125,14 @@ struct SlerpSeries<float> {
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #endif
 
-/// Eq. (6) for every lane of `block` (see the file comment for the math).
+/// Eq. (6) for every lane of `block` (see the file comment for the math),
+/// with Eigen's packet math.
 /// b is put on a's hemisphere here: |b - a| and |b + a| swap roles when
 /// a.b < 0, and b's weight changes sign. One square root and two divisions
 /// per lane (they dominate the cost on narrow SIMD): 1 / (c + 2) and
 /// theta / sin(theta) both come from 1 / (c (c + 2)).
 template <class Scalar>
-EIGEN_DONT_INLINE void slerp_block(SlerpBlock<Scalar>& block) {
+EIGEN_DONT_INLINE void slerp_block_portable(SlerpBlock<Scalar>& block) {
   using Lane = typename SlerpBlock<Scalar>::Lane;
   using Series = SlerpSeries<Scalar>;
   const Lane difference2 = (block.bw - block.aw).square() + (block.bx - block.ax).square() +
