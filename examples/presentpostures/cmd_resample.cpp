@@ -43,6 +43,7 @@ struct ResampleOptions {
   std::string start_ms;
   std::string max_gap_ms;
   std::string output;
+  std::string kernel;
 };
 
 Nanoseconds option_ms(const std::string& text, const std::string& option) {
@@ -125,6 +126,14 @@ void write_atomically(const std::string& path, const std::string& text) {
 }
 
 void run(const ResampleOptions& options) {
+  if (!options.kernel.empty()) {
+    const InputPosition where{"command line", std::nullopt, std::nullopt, std::nullopt};
+    const auto kernel = parse_resample_kernel(options.kernel);
+    if (!kernel)
+      throw InputError(where, "--kernel: '" + options.kernel + "' is not portable, avx2 or avx512");
+    if (!use_resample_kernel(*kernel))
+      throw InputError(where, "--kernel " + options.kernel + ": this CPU or build lacks it");
+  }
   const Nanoseconds frame = option_ms(options.frame_ms, "--frame-ms");
   if (frame.count() <= 0)
     throw InputError({"command line", std::nullopt, std::nullopt, std::nullopt},

@@ -19,27 +19,35 @@ ResampledFrames<double> native_batch(const FrameGrid& grid, const std::vector<Or
   return resample(grid, series);
 }
 
-void native_push(StreamingResamplerd& resampler, const OrientationSeriesd& series, std::size_t from,
-                 std::size_t to, std::vector<Frame<double>>& frames) {
+void native_push(StreamingResamplerd& resampler, const std::vector<Nanoseconds>& times,
+                 const std::vector<Quaterniond>& samples, std::size_t from, std::size_t to,
+                 std::vector<Frame<double>>& frames) {
   Frame<double> frame;
   for (std::size_t i = from; i < to; ++i) {
-    resampler.push(0, series.times()[i], series.samples()[i]);
+    resampler.push(0, times[i], samples[i]);
     while (resampler.pull(frame)) frames.push_back(frame);
   }
 }
 
-OrientationSeriesd native_series(std::size_t count) {
+void native_stream(std::size_t count, std::vector<Nanoseconds>& times, std::vector<Quaterniond>& samples) {
   std::mt19937_64 rng(11);
   std::normal_distribution<double> normal(0.0, 0.1);
+  std::uniform_real_distribution<double> scale(0.5, 2.0);
   std::uniform_int_distribution<std::int64_t> step(5'000'000, 15'000'000);
-  OrientationSeriesd series;
   Quaterniond q = Quaterniond::Identity();
   std::int64_t t = 1'000'000;
   for (std::size_t i = 0; i < count; ++i) {
-    series.push(Nanoseconds(t), q);
+    times.push_back(Nanoseconds(t));
+    samples.push_back(Quaterniond(q.coeffs() * scale(rng)));
     q = (q * Quaterniond(1.0, normal(rng), normal(rng), normal(rng))).normalized();
     t += step(rng);
   }
+}
+
+OrientationSeriesd native_series(const std::vector<Nanoseconds>& times,
+                                 const std::vector<Quaterniond>& samples) {
+  OrientationSeriesd series;
+  for (std::size_t i = 0; i < times.size(); ++i) series.push(times[i], samples[i]);
   return series;
 }
 
