@@ -46,10 +46,9 @@ TEST_CASE("translation units with different -m flags link and share the library'
     CHECK(same(here_frames, abi_test::native_batch(grid, series)));
 
     // A streaming resampler made here, fed half here, half there. Its
-    // frames equal the batch frames within rounding; not always bit for
-    // bit, because the two halves normalise their samples with different
-    // code (Eigen's reductions follow the packet width), as the series,
-    // normalised over there, differs from one normalised here.
+    // frames equal the batch frames within rounding, not necessarily bit for
+    // bit: each half normalises its samples with its own unit's code, and
+    // Eigen uses FMA under -march=native (this machine: identical, 0 rad).
     StreamingResamplerd streaming(grid, 1);
     std::vector<Frame<double>> frames;
     Frame<double> frame;

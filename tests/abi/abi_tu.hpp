@@ -24,13 +24,18 @@ Layout native_layout();
 /// Batch-resamples a series built in another translation unit.
 presentpostures::ResampledFrames<double> native_batch(
     const presentpostures::FrameGrid& grid, const std::vector<presentpostures::OrientationSeriesd>& series);
-/// Pushes the samples into a resampler constructed in another translation
-/// unit and pulls whatever frames are ready into `frames`.
+/// Pushes samples from..to-1 into a resampler constructed in another
+/// translation unit and pulls whatever frames are ready into `frames`.
 void native_push(presentpostures::StreamingResamplerd& resampler,
-                 const presentpostures::OrientationSeriesd& series, std::size_t from, std::size_t to,
+                 const std::vector<presentpostures::Nanoseconds>& times,
+                 const std::vector<presentpostures::Quaterniond>& samples, std::size_t from, std::size_t to,
                  std::vector<presentpostures::Frame<double>>& frames);
-/// A series built in the native translation unit (vectors allocated there).
-presentpostures::OrientationSeriesd native_series(std::size_t count);
+/// A random stream of not quite unit samples (the library normalises them).
+void native_stream(std::size_t count, std::vector<presentpostures::Nanoseconds>& times,
+                   std::vector<presentpostures::Quaterniond>& samples);
+/// A series of those samples, built (allocated) in the native translation unit.
+presentpostures::OrientationSeriesd native_series(const std::vector<presentpostures::Nanoseconds>& times,
+                                                  const std::vector<presentpostures::Quaterniond>& samples);
 const char* native_eigen_simd();
 
 }  // namespace abi_test
