@@ -1,9 +1,9 @@
 #include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <limits>
-#include <cstdlib>
 #include <presentpostures/io/csv.hpp>
 #include <presentpostures/kernel.hpp>
 #include <presentpostures/resample.hpp>
@@ -34,10 +34,10 @@ std::vector<ResampleKernel> kernels_under_test() {
 
 /// Runs the rest of the test case once per kernel under test (a Catch2
 /// generator), with that kernel active.
-#define EACH_KERNEL()                                                                   \
+#define EACH_KERNEL()                                                                  \
   const ResampleKernel kernel_under_test = GENERATE(from_range(kernels_under_test())); \
-  REQUIRE(use_resample_kernel(kernel_under_test));                                      \
-  REQUIRE(active_resample_kernel() == kernel_under_test);                               \
+  REQUIRE(use_resample_kernel(kernel_under_test));                                     \
+  REQUIRE(active_resample_kernel() == kernel_under_test);                              \
   INFO("kernel " << to_string(kernel_under_test))
 
 namespace {
@@ -171,8 +171,9 @@ TEST_CASE("fast slerp kernel matches long double slerp on 1e6 pairs incl. edge c
   const auto [double_angle, double_norm] = kernel_deviation<double>(pairs);
   const auto [float_angle, float_norm] = kernel_deviation<float>(pairs);
   WARN(to_string(kernel_under_test) << " kernel: max deviation from long double slerp: double "
-       << double(double_angle) << " rad (norm error " << double(double_norm) << "), float "
-       << double(float_angle) << " rad (norm error " << double(float_norm) << ")");
+                                    << double(double_angle) << " rad (norm error " << double(double_norm)
+                                    << "), float " << double(float_angle) << " rad (norm error "
+                                    << double(float_norm) << ")");
   CHECK(double_angle < 1e-12L);
   CHECK(double_norm < 1e-14L);
   CHECK(float_angle < 2e-6L);
@@ -217,8 +218,10 @@ TEST_CASE("kernels: names, selection, refusal of kernels the CPU lacks, agreemen
       REQUIRE(use_resample_kernel(kernel));
       detail::slerp_block(block);
       for (int lane = 0; lane < lanes; ++lane) {
-        const double dot = detail::lane_input_a(block, lane).coeffs().dot(
-            Quaterniond(block.bw(lane), block.bx(lane), block.by(lane), block.bz(lane)).coeffs());
+        const double dot =
+            detail::lane_input_a(block, lane)
+                .coeffs()
+                .dot(Quaterniond(block.bw(lane), block.bx(lane), block.by(lane), block.bz(lane)).coeffs());
         if (std::abs(dot) < 1e-9) {
           ++half_turns;
           continue;
