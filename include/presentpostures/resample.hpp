@@ -44,7 +44,6 @@
 #include <presentpostures/error.hpp>
 #include <presentpostures/quaternion.hpp>
 #include <presentpostures/time.hpp>
-#include <type_traits>
 #include <vector>
 
 namespace presentpostures {
