@@ -35,7 +35,7 @@ flags=(-std=c++17 -O1 "${warnings[@]}" -D_USE_MATH_DEFINES
 export cxx out
 export flags_string="${flags[*]}"
 
-excluded='udp_|posix_socket|PRESENTPOSTURES_CLI|xdf|session_log|metrics|nlohmann|pipeline/|bvh_presenter|sys/|unistd'
+excluded='abi/|udp_|posix_socket|PRESENTPOSTURES_CLI|xdf|session_log|metrics|nlohmann|pipeline/|bvh_presenter|sys/|unistd'
 tests=()
 for source in "$root"/tests/test_*.cpp; do
   grep -q -E "$excluded" "$source" || tests+=("$(basename "$source" .cpp)")

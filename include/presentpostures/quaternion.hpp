@@ -21,6 +21,7 @@
 #include <iterator>
 #include <limits>
 #include <optional>
+#include <presentpostures/detail/eigen_abi.hpp>
 #include <presentpostures/detail/symmetric_eigen.hpp>
 #include <presentpostures/error.hpp>
 #include <type_traits>
