@@ -54,6 +54,21 @@ else()
   message(STATUS "presentpostures: nanoflann not found, presentpostures::metrics (metrics.hpp) not available")
 endif()
 
+# presentpostures_osc: the core plus liblo, for adapters/kinect_osc.hpp and adapters/vmc.hpp
+# (KinectV2-OSC in, VMC out). Optional: without liblo (Debian liblo-dev, pkg-config `liblo`)
+# the core target is unchanged and the OSC adapters' tests and commands are not built.
+find_package(PkgConfig QUIET)
+if(PkgConfig_FOUND)
+  pkg_check_modules(LIBLO QUIET IMPORTED_TARGET GLOBAL liblo)
+endif()
+if(TARGET PkgConfig::LIBLO)
+  add_library(presentpostures_osc INTERFACE)
+  target_link_libraries(presentpostures_osc INTERFACE presentpostures PkgConfig::LIBLO)
+else()
+  message(STATUS "presentpostures: liblo not found (Debian liblo-dev): the OSC adapters' tests and the "
+                 "send-kinect and live commands are not built")
+endif()
+
 # Strict warnings for the project's own targets only; consumers never get them.
 add_library(presentpostures_strict_warnings INTERFACE)
 target_compile_options(presentpostures_strict_warnings INTERFACE

@@ -13,6 +13,8 @@ packages=(
   nlohmann-json3-dev     # JSON output of the command-line program
   libxdf-dev             # independent XDF reader, tests only
   clang libclang-rt-14-dev  # libFuzzer targets in CI
+  liblo-dev              # OSC (KinectV2-OSC in, VMC out): adapters/kinect_osc.hpp, adapters/vmc.hpp; optional
+  liblo-tools            # oscdump, the independent OSC decoder the VMC tests read
 )
 
 missing=()
