@@ -25,4 +25,10 @@ target_include_directories(presentpostures_cli PRIVATE presentpostures)
 target_link_libraries(presentpostures_cli PRIVATE presentpostures::presentpostures presentpostures_strict_warnings
                                                   CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads
                                                   presentpostures::metrics)
+if(TARGET presentpostures_osc)
+  # KinectV2-OSC in, VMC out: the send-kinect and live commands (liblo).
+  target_sources(presentpostures_cli PRIVATE presentpostures/cmd_live.cpp presentpostures/cmd_send_kinect.cpp)
+  target_link_libraries(presentpostures_cli PRIVATE presentpostures_osc)
+  target_compile_definitions(presentpostures_cli PRIVATE PRESENTPOSTURES_HAVE_OSC)
+endif()
 install(TARGETS presentpostures_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

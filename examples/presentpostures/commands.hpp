@@ -12,11 +12,13 @@ void register_calibrate(CLI::App& app);
 void register_info(CLI::App& app);
 void register_kinect(CLI::App& app);
 void register_listen(CLI::App& app);
+void register_live(CLI::App& app);  ///< only with liblo (PRESENTPOSTURES_HAVE_OSC)
 void register_metrics(CLI::App& app);
 void register_pattern(CLI::App& app);
 void register_receive(CLI::App& app);
 void register_replay(CLI::App& app);
 void register_send(CLI::App& app);
+void register_send_kinect(CLI::App& app);  ///< only with liblo (PRESENTPOSTURES_HAVE_OSC)
 void register_simulate(CLI::App& app);
 void register_resample(CLI::App& app);
 void register_sync(CLI::App& app);

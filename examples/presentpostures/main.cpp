@@ -14,11 +14,17 @@ int main(int argc, char** argv) {
   presentpostures::cli::register_info(app);
   presentpostures::cli::register_kinect(app);
   presentpostures::cli::register_listen(app);
+#ifdef PRESENTPOSTURES_HAVE_OSC
+  presentpostures::cli::register_live(app);
+#endif
   presentpostures::cli::register_metrics(app);
   presentpostures::cli::register_pattern(app);
   presentpostures::cli::register_receive(app);
   presentpostures::cli::register_replay(app);
   presentpostures::cli::register_send(app);
+#ifdef PRESENTPOSTURES_HAVE_OSC
+  presentpostures::cli::register_send_kinect(app);
+#endif
   presentpostures::cli::register_simulate(app);
   presentpostures::cli::register_resample(app);
   presentpostures::cli::register_sync(app);

@@ -186,7 +186,7 @@ struct KinectOscCounters {
   std::uint64_t frames_total() const { return frames[0] + frames[1] + frames[2]; }
 };
 
-namespace detail {
+namespace kinect_osc_detail {
 
 struct LoMessageDeleter {
   void operator()(void* message) const noexcept { lo_message_free(static_cast<lo_message>(message)); }
@@ -211,11 +211,20 @@ std::optional<std::size_t> name_index(const std::array<const char*, N>& names, s
   return std::nullopt;
 }
 
+// liblo's argument pointers are only 4-byte aligned (OSC's padding) while
+// lo_arg has 8-byte members: read them by copy, never through the union.
+inline float arg_float(const lo_arg* arg) {
+  float value = 0;
+  std::memcpy(&value, static_cast<const void*>(arg), sizeof value);
+  return value;
+}
+inline const char* arg_string(const lo_arg* arg) { return reinterpret_cast<const char*>(arg); }
+
 inline std::uint32_t read_be32(const std::uint8_t* p) {
   return (std::uint32_t{p[0]} << 24) | (std::uint32_t{p[1]} << 16) | (std::uint32_t{p[2]} << 8) | p[3];
 }
 
-}  // namespace detail
+}  // namespace kinect_osc_detail
 
 /// Parses datagrams and assembles body frames; no sockets (the receiver
 /// below and the fuzz target feed it). One thread.
@@ -295,7 +304,7 @@ class KinectOscAssembler {
                    std::size_t& elements) const {
     if (depth >= options_.max_bundle_depth) return false;
     for (std::size_t offset = 16; offset + 4 <= size;) {
-      const std::uint32_t length = detail::read_be32(data + offset);
+      const std::uint32_t length = kinect_osc_detail::read_be32(data + offset);
       offset += 4;
       if (length > size - offset) return true;  // truncated: its elements are rejected as not_osc later
       if (++elements > options_.max_bundle_elements) return false;
@@ -318,7 +327,7 @@ class KinectOscAssembler {
         ++counters_.messages;
         return reject(OscRejection::not_osc);
       }
-      const std::uint32_t length = detail::read_be32(data + offset);
+      const std::uint32_t length = kinect_osc_detail::read_be32(data + offset);
       offset += 4;
       if (length > size - offset) {
         ++counters_.messages;
@@ -343,7 +352,7 @@ class KinectOscAssembler {
     // liblo takes a mutable buffer; it is given a copy.
     scratch_.assign(data, data + size);
     int result = 0;
-    const std::unique_ptr<void, detail::LoMessageDeleter> message(
+    const std::unique_ptr<void, kinect_osc_detail::LoMessageDeleter> message(
         lo_message_deserialise(scratch_.data(), scratch_.size(), &result));
     if (!message || result != 0) return reject(OscRejection::not_osc);
     const char* path_text = lo_get_path(scratch_.data(), static_cast<ssize_t>(scratch_.size()));
@@ -371,7 +380,7 @@ class KinectOscAssembler {
     } else {
       return reject(OscRejection::unknown_address);
     }
-    const std::optional<std::uint64_t> tracking_id = detail::parse_tracking_id(id_text);
+    const std::optional<std::uint64_t> tracking_id = kinect_osc_detail::parse_tracking_id(id_text);
     if (!tracking_id) return reject(OscRejection::bad_tracking_id);
 
     if (is_joint) {
@@ -380,11 +389,11 @@ class KinectOscAssembler {
       if (types != "fffs") return reject(OscRejection::wrong_types);
       std::array<double, 3> position{};
       for (std::size_t c = 0; c < 3; ++c) {
-        position[c] = static_cast<double>(argv[c]->f);
+        position[c] = static_cast<double>(kinect_osc_detail::arg_float(argv[c]));
         if (!std::isfinite(position[c])) return reject(OscRejection::not_finite);
         if (std::fabs(position[c]) > options_.max_abs_position_m) return reject(OscRejection::out_of_range);
       }
-      const auto state = detail::name_index(tracking_state_names, &argv[3]->s);
+      const auto state = kinect_osc_detail::name_index(tracking_state_names, kinect_osc_detail::arg_string(argv[3]));
       if (!state) return reject(OscRejection::unknown_tracking_state);
       OscBodyFrame* frame = open_frame(*tracking_id, receive_time, bit(*joint), false, 0, on_frame);
       if (frame == nullptr) return reject(OscRejection::body_cap_reached);
@@ -402,8 +411,8 @@ class KinectOscAssembler {
         return reject(OscRejection::unknown_address);
       }
       if (types != "ss") return reject(OscRejection::wrong_types);
-      const auto state = detail::name_index(hand_state_names, &argv[0]->s);
-      const std::string_view confidence(&argv[1]->s);
+      const auto state = kinect_osc_detail::name_index(hand_state_names, kinect_osc_detail::arg_string(argv[0]));
+      const std::string_view confidence(kinect_osc_detail::arg_string(argv[1]));
       if (!state || (confidence != "Low" && confidence != "High"))
         return reject(OscRejection::unknown_hand_state);
       OscBodyFrame* frame = open_frame(*tracking_id, receive_time, 0, true, hand, on_frame);

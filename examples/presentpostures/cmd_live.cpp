@@ -1,0 +1,560 @@
+// presentpostures live [--watch-port 5040] [--kinect-port 12345] [--vmc HOST:PORT] [--record S.xdf]
+//                      [--setup fused|K|KW|KWA] [--frame-ms 10] [--max-latency-ms 100] [--duration-s D]
+//                      [--out DIR] [--bind ADDR] [--wrist-watch SENSOR] [--arm-watch SENSOR]
+//                      [--dominant right|left] [--countdown-s 3] [--pose-s 2] [--no-calibration]
+//
+// Live capture (docs/live-io.md): watch packets (the smartwatch UDP format,
+// adapters/udp_receiver.hpp) and Kinect v2 bodies (KinectV2-OSC,
+// adapters/kinect_osc.hpp) go into the online pipeline (pipeline/live.hpp) as
+// they arrive; its frames go to the sinks: VMC bundles (--vmc,
+// adapters/vmc.hpp) for the chosen setup, and per setup DIR/trace_<setup>.csv
+// (--out; the wrist path, the same columns as `replay`). --record writes a
+// session log (io/session_log.hpp, docs/session-log.md) with every watch
+// packet, every Kinect body as assembled, and the session's events (the
+// frame period, bone assignment, calibration windows and results, receiver
+// statistics), so `presentpostures replay S.xdf` replays the session.
+//
+// Calibration is guided on stderr: once the presenter and a watch with a
+// role are in, the alignment pose and then the default pose are each
+// announced with a countdown, held for --pose-s, and reported as accepted or
+// refused with the reason. Watches get their roles by --wrist-watch /
+// --arm-watch ("source-sensor_id", e.g. 192.168.0.105-0) or, without them,
+// by order of appearance (first wrist, second arm).
+//
+// Once a second on stderr: watch rates and loss, Kinect messages, frames
+// and rejections, frames out, deadline frames, the latency of the frames
+// out (send time minus the frame's time, p50/p99/max over the second), and
+// each watch's calibration state. SIGINT, SIGTERM or --duration-s end the
+// session cleanly: the remaining frames leave, the recording is closed.
+//
+// Structure: inputs are polled in one loop; every frame goes to each
+// FrameSink in `sinks` (add a sink class to add an output).
+
+#include <poll.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <presentpostures/adapters/kinect_osc.hpp>
+#include <presentpostures/adapters/udp_receiver.hpp>
+#include <presentpostures/adapters/udp_sender.hpp>
+#include <presentpostures/adapters/vmc.hpp>
+#include <presentpostures/io/csv.hpp>
+#include <presentpostures/io/session_log.hpp>
+#include <presentpostures/pipeline/live.hpp>
+#include <string>
+#include <vector>
+
+#include "commands.hpp"
+#include "live_udp.hpp"
+
+namespace presentpostures::cli {
+namespace {
+
+struct LiveCommandOptions {
+  std::string bind = "0.0.0.0";
+  std::uint16_t watch_port = adapters::smartwatch_default_port;
+  std::uint16_t kinect_port = adapters::kinect_osc_default_port;
+  std::string vmc;
+  std::string record;
+  std::string out;
+  std::string setup = "fused";
+  double frame_ms = 10;
+  double max_latency_ms = 100;
+  double duration_s = 0;
+  std::string wrist_watch, arm_watch;
+  std::string dominant = "right";
+  double countdown_s = 3;
+  double pose_s = 2;
+  bool no_calibration = false;
+};
+
+const InputPosition command_line{"command line", std::nullopt, std::nullopt, std::nullopt};
+
+Nanoseconds from_ms(double ms) { return Nanoseconds(std::llround(ms * 1e6)); }
+double seconds_of(Nanoseconds t) { return static_cast<double>(t.count()) * 1e-9; }
+
+Setup parse_setup(const std::string& text) {
+  for (const Setup s : {Setup::K, Setup::KW, Setup::KWA, Setup::fused})
+    if (text == to_string(s)) return s;
+  throw InputError(command_line, "--setup: expected K, KW, KWA or fused, got '" + text + "'");
+}
+
+/// Percentiles of a second's latencies (ms).
+struct LatencyWindow {
+  std::vector<double> ms;
+  std::string summary() {
+    if (ms.empty()) return "no frames";
+    std::sort(ms.begin(), ms.end());
+    const auto at = [&](double q) {
+      return ms[std::min(ms.size() - 1, static_cast<std::size_t>(q * static_cast<double>(ms.size())))];
+    };
+    char text[96];
+    std::snprintf(text, sizeof text, "p50 %.1f ms, p99 %.1f ms, max %.1f ms", at(0.5), at(0.99), ms.back());
+    ms.clear();
+    return text;
+  }
+};
+
+/// An output of the live frames.
+class FrameSink {
+ public:
+  virtual ~FrameSink() = default;
+  /// Called for every frame, in order, right after it left the pipeline (`now`).
+  virtual void on_frame(const pipeline::LiveFrame& frame, const pipeline::LivePipeline& live,
+                        Nanoseconds now) = 0;
+  /// One line for the once-a-second status (empty: nothing to say).
+  virtual std::string status() { return {}; }
+  /// End of the session.
+  virtual void close() {}
+};
+
+/// VMC bundles of one setup's skeleton (adapters/vmc.hpp).
+class VmcSink : public FrameSink {
+ public:
+  VmcSink(const adapters::UdpEndpoint& to, std::size_t setup_index)
+      : sender_(adapters::format_ipv4(to.address), to.port), setup_(setup_index) {
+    std::fprintf(stderr, "presentpostures: %s\n", sender_.describe().c_str());
+  }
+
+  void on_frame(const pipeline::LiveFrame& frame, const pipeline::LivePipeline& live, Nanoseconds) override {
+    const pipeline::SetupOutput& out = frame.setups[setup_];
+    if (!out.body) {
+      ++no_pose_;
+      return;
+    }
+    const Skeleton<double>& skeleton = live.skeleton();
+    const auto fk = skeleton.joint_positions(out.body->root_position, out.body->world_q_bone);
+    std::vector<Eigen::Vector3d> positions(kinect_v2::joint_count);
+    for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
+      positions[j] = out.joint_position[j].value_or(fk[j]);
+    const bool calibrated = frame.quality.calibrated[0] || frame.quality.calibrated[1];
+    if (!first_) first_ = frame.time;
+    sender_.send(adapters::vmc_frame(skeleton, positions, out.body->world_q_bone),
+                 static_cast<float>(seconds_of(frame.time - *first_)), calibrated);
+  }
+
+  std::string status() override {
+    return "vmc: " + std::to_string(sender_.sent()) + " bundles, " + std::to_string(sender_.failed()) +
+           " failed, " + std::to_string(no_pose_) + " frames without a pose yet";
+  }
+
+ private:
+  adapters::VmcSender sender_;
+  std::size_t setup_;
+  std::optional<Nanoseconds> first_;  ///< /VMC/Ext/T is the frame's time since the first frame sent
+  std::uint64_t no_pose_ = 0;
+};
+
+/// DIR/trace_<setup>.csv per setup: t_ms,x,y,z (the wrist; nan without a trace point).
+class TraceSink : public FrameSink {
+ public:
+  TraceSink(const std::string& directory, const std::vector<Setup>& setups) {
+    std::filesystem::create_directories(directory);
+    for (const Setup s : setups) {
+      const std::string path = directory + "/trace_" + to_string(s) + ".csv";
+      files_.push_back(std::make_unique<std::ofstream>(path));
+      if (!*files_.back()) throw InputError({path, std::nullopt, std::nullopt, std::nullopt}, "cannot write");
+      *files_.back() << "t_ms,x,y,z\n";
+    }
+  }
+
+  void on_frame(const pipeline::LiveFrame& frame, const pipeline::LivePipeline&, Nanoseconds) override {
+    const std::string t = io::format_decimal_ms(frame.time);
+    char line[96];
+    for (std::size_t s = 0; s < files_.size(); ++s) {
+      const auto& p = frame.setups[s].wrist.position;
+      if (p)
+        std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g\n", p->x(), p->y(), p->z());
+      else
+        std::snprintf(line, sizeof line, ",nan,nan,nan\n");
+      *files_[s] << t << line;
+    }
+  }
+
+  void close() override {
+    for (auto& file : files_) file->close();
+  }
+
+ private:
+  std::vector<std::unique_ptr<std::ofstream>> files_;
+};
+
+/// The guided calibration: the alignment pose, then the default pose.
+class CalibrationGuide {
+ public:
+  CalibrationGuide(Nanoseconds countdown, Nanoseconds hold, bool enabled)
+      : countdown_(countdown), hold_(hold), phase_(enabled ? Phase::waiting : Phase::done) {}
+
+  /// Advances the guide; `ready`: the presenter and a watch with a role are in.
+  template <class OnWindow>
+  void step(Nanoseconds now, bool ready, pipeline::LivePipeline& live, OnWindow&& on_window) {
+    switch (phase_) {
+      case Phase::waiting:
+        if (!announced_waiting_) {
+          std::fprintf(stderr, "calibration: waiting for the presenter (Kinect) and a watch...\n");
+          announced_waiting_ = true;
+        }
+        if (ready) start(Phase::alignment_countdown, now);
+        break;
+      case Phase::alignment_countdown:
+      case Phase::default_countdown: countdown(now, live); break;
+      case Phase::alignment_hold:
+      case Phase::default_hold:
+        if (now - since_ >= hold_) {
+          const auto step = phase_ == Phase::alignment_hold ? pipeline::CalibrationStep::alignment
+                                                            : pipeline::CalibrationStep::default_pose;
+          live.end_calibration(step, now);
+          on_window(step, pipeline::Window{since_, now});
+          std::fprintf(stderr, "calibration: %s pose done (%.1f s), deciding when the next frame leaves\n",
+                       to_string(step), seconds_of(now - since_));
+          if (phase_ == Phase::alignment_hold)
+            start(Phase::default_countdown, now);
+          else
+            phase_ = Phase::done;
+        }
+        break;
+      case Phase::done: break;
+    }
+  }
+
+  std::string state() const {
+    switch (phase_) {
+      case Phase::waiting: return "waiting for inputs";
+      case Phase::alignment_countdown: return "alignment pose countdown";
+      case Phase::alignment_hold: return "holding the alignment pose";
+      case Phase::default_countdown: return "default pose countdown";
+      case Phase::default_hold: return "holding the default pose";
+      case Phase::done: return "poses done";
+    }
+    return "";
+  }
+
+ private:
+  enum class Phase { waiting, alignment_countdown, alignment_hold, default_countdown, default_hold, done };
+
+  void start(Phase phase, Nanoseconds now) {
+    phase_ = phase;
+    since_ = now;
+    last_second_ = -1;
+    const bool alignment = phase == Phase::alignment_countdown;
+    std::fprintf(stderr, "calibration: next, the %s pose: %s\n", alignment ? "ALIGNMENT" : "DEFAULT",
+                 alignment ? "hold the watch flat, screen up, its x axis along the board, its top "
+                             "pointing into the board, and keep still"
+                           : "stand facing the board in a T-pose (arms straight out to the sides, "
+                             "palms down) and keep still");
+  }
+
+  void countdown(Nanoseconds now, pipeline::LivePipeline& live) {
+    const Nanoseconds left = countdown_ - (now - since_);
+    const auto seconds = static_cast<int>(std::ceil(seconds_of(left)));
+    if (left > Nanoseconds(0)) {
+      if (seconds != last_second_) std::fprintf(stderr, "calibration: %d...\n", seconds);
+      last_second_ = seconds;
+      return;
+    }
+    const bool alignment = phase_ == Phase::alignment_countdown;
+    live.begin_calibration(
+        alignment ? pipeline::CalibrationStep::alignment : pipeline::CalibrationStep::default_pose, now);
+    std::fprintf(stderr, "calibration: hold it now, %.1f s\n", seconds_of(hold_));
+    phase_ = alignment ? Phase::alignment_hold : Phase::default_hold;
+    since_ = now;
+  }
+
+  Nanoseconds countdown_, hold_;
+  Phase phase_;
+  Nanoseconds since_{0};
+  int last_second_ = -1;
+  bool announced_waiting_ = false;
+};
+
+nlohmann::json receiver_counts(const adapters::UdpReceiver& watches,
+                               const adapters::KinectOscReceiver& kinect) {
+  nlohmann::json watch_rejected, kinect_rejected;
+  for (std::size_t r = 0; r < adapters::receive_rejection_count; ++r)
+    watch_rejected[adapters::to_string(static_cast<adapters::ReceiveRejection>(r))] =
+        watches.counters().rejected[r];
+  for (std::size_t r = 0; r < adapters::osc_rejection_count; ++r)
+    kinect_rejected[adapters::to_string(static_cast<adapters::OscRejection>(r))] =
+        kinect.counters().rejected[r];
+  const adapters::KinectOscCounters& k = kinect.counters();
+  return {{"event", "receiver_stats"},
+          {"datagrams", watches.counters().datagrams},
+          {"accepted", watches.counters().accepted},
+          {"rejected", watch_rejected},
+          {"kinect_osc",
+           {{"datagrams", k.datagrams},
+            {"messages", k.messages},
+            {"accepted", k.accepted},
+            {"rejected", kinect_rejected},
+            {"frames_complete", k.frames[0]},
+            {"frames_repeated", k.frames[1]},
+            {"frames_quiet_gap", k.frames[2]},
+            {"missing_joints", k.missing_joints}}}};
+}
+
+void run(const LiveCommandOptions& options) {
+  const Setup chosen = parse_setup(options.setup);
+  if (!(options.frame_ms >= 1 && options.frame_ms <= 1000))
+    throw InputError(command_line, "--frame-ms: 1 to 1000");
+  if (!(options.max_latency_ms >= 0 && options.max_latency_ms <= 10000))
+    throw InputError(command_line, "--max-latency-ms: 0 to 10000");
+  if (!(options.countdown_s >= 0 && options.pose_s > 0))
+    throw InputError(command_line, "--countdown-s >= 0, --pose-s > 0");
+  std::optional<adapters::UdpEndpoint> vmc_to;
+  if (!options.vmc.empty()) {
+    vmc_to = adapters::parse_udp_endpoint(options.vmc);
+    if (!vmc_to) throw InputError(command_line, "--vmc: expected IPv4ADDR:PORT, got '" + options.vmc + "'");
+  }
+  install_stop_signal_handlers();
+
+  adapters::UdpReceiverOptions watch_options;
+  watch_options.bind_address = options.bind;
+  watch_options.port = options.watch_port;
+  watch_options.poll_timeout = Nanoseconds(0);  // the loop below waits on both sockets
+  adapters::UdpReceiver watches(watch_options);
+  adapters::KinectOscReceiverOptions kinect_options;
+  kinect_options.bind_address = options.bind;
+  kinect_options.port = options.kinect_port;
+  adapters::KinectOscReceiver kinect(kinect_options);
+  std::fprintf(stderr, "presentpostures: %s\n", watches.describe().c_str());
+  std::fprintf(stderr, "presentpostures: %s\n", kinect.describe().c_str());
+
+  pipeline::LiveOptions live_options;
+  live_options.frame = from_ms(options.frame_ms);
+  live_options.max_latency = from_ms(options.max_latency_ms);
+  pipeline::LivePipeline live(live_options);
+  const auto& setups = live_options.setups;
+  const std::size_t chosen_index =
+      static_cast<std::size_t>(std::find(setups.begin(), setups.end(), chosen) - setups.begin());
+  live.set_dominant(options.dominant == "left" ? kinect_v2::Side::left : kinect_v2::Side::right);
+
+  const Nanoseconds start = presentpostures::detail::steady_now();
+  std::optional<io::SessionLogWriter> log;
+  const auto write_event = [&](Nanoseconds t, const nlohmann::json& event) {
+    if (log) log->write_event(t, event.dump());
+  };
+  if (!options.record.empty()) {
+    log.emplace(options.record, "steady_clock after each receive call (watches: " +
+                                    std::string(adapters::to_string(watches.clock())) + ")");
+    write_event(start, {{"event", "session_start"},
+                        {"receiver", watches.describe()},
+                        {"kinect_receiver", kinect.describe()},
+                        {"receive_clock", adapters::to_string(watches.clock())}});
+    write_event(start, {{"event", "session"}, {"frame_ms", options.frame_ms}});
+  }
+
+  std::vector<std::unique_ptr<FrameSink>> sinks;
+  if (vmc_to) sinks.push_back(std::make_unique<VmcSink>(*vmc_to, chosen_index));
+  if (!options.out.empty()) sinks.push_back(std::make_unique<TraceSink>(options.out, setups));
+
+  // Roles: given, or by order of appearance.
+  std::vector<std::string> role_of(2);
+  role_of[0] = options.wrist_watch;
+  role_of[1] = options.arm_watch;
+  const auto assign_roles = [&](Nanoseconds now) {
+    nlohmann::json assignments = nlohmann::json::array();
+    for (std::size_t r = 0; r < 2; ++r)
+      if (!role_of[r].empty()) {
+        live.assign_role(role_of[r], r == 0 ? OrientationSource::wrist_watch : OrientationSource::arm_watch);
+        assignments.push_back({{"role", r == 0 ? "wrist_watch" : "arm_watch"}, {"sensor", role_of[r]}});
+      }
+    write_event(now,
+                {{"event", "bone_assignment"}, {"dominant", options.dominant}, {"assignments", assignments}});
+  };
+  if (!role_of[0].empty() || !role_of[1].empty()) assign_roles(start);
+  const bool auto_roles = role_of[0].empty() && role_of[1].empty();
+
+  CalibrationGuide guide(from_ms(options.countdown_s * 1e3), from_ms(options.pose_s * 1e3),
+                         !options.no_calibration);
+  LatencyWindow latency;
+  std::uint64_t frames_out = 0, last_frames_out = 0, kinect_frames = 0, last_kinect_frames = 0;
+  const auto drain = [&](Nanoseconds now) {
+    pipeline::LiveFrame frame;
+    while (live.pull(frame)) {
+      const Nanoseconds sent = presentpostures::detail::steady_now();
+      for (auto& sink : sinks) sink->on_frame(frame, live, sent);
+      latency.ms.push_back(to_milliseconds(sent - frame.time));
+      ++frames_out;
+    }
+    while (const auto report = live.pull_report()) {
+      const bool accepted = report->accepted();
+      std::fprintf(stderr, "calibration: %s %s pose: %s%s (watch now %s)\n", report->sensor.c_str(),
+                   to_string(report->step),
+                   accepted ? "accepted" : "REFUSED: ", accepted ? "" : report->estimate.refusal.c_str(),
+                   to_string(report->state));
+      write_event(now, {{"event", "calibration_result"},
+                        {"sensor", report->sensor},
+                        {"step", to_string(report->step)},
+                        {"accepted", accepted},
+                        {"reason", report->estimate.refusal},
+                        {"state", to_string(report->state)}});
+    }
+  };
+
+  SourceText source_text;
+  const auto on_packet = [&](const adapters::ReceivedPacket& packet) {
+    live.push_watch(packet.receive_time, packet.sensor, packet.sample);
+    if (auto_roles) {
+      const std::string name = adapters::to_string(packet.sensor);
+      if (std::find(role_of.begin(), role_of.end(), name) == role_of.end())
+        for (std::size_t r = 0; r < 2; ++r)
+          if (role_of[r].empty()) {
+            role_of[r] = name;
+            std::fprintf(stderr, "presentpostures: watch %s drives the %s\n", name.c_str(),
+                         r == 0 ? "forearm (wrist watch)" : "upper arm (arm watch)");
+            assign_roles(packet.receive_time);
+            break;
+          }
+    }
+    if (log) {
+      const adapters::SmartwatchPacket& wire = packet.sample.packet;
+      io::WatchSample sample;
+      sample.receive_time = packet.receive_time;
+      sample.timestamp_ms = wire.timestamp_ms;
+      sample.wxyz = {wire.w, wire.x, wire.y, wire.z};
+      log->write_watch(source_text(packet.sensor.source_ipv4), wire.sensor_id, sample);
+    }
+  };
+  const auto on_body = [&](const adapters::OscBodyFrame& osc) {
+    kinect_v2::Body body = osc.body;
+    // Joints that did not arrive: not finite, so the pipeline takes them as not tracked.
+    for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
+      if (!((osc.joints_received >> j) & 1u))
+        body.joints[j].camera_position_m.fill(std::numeric_limits<double>::quiet_NaN());
+    live.push_body(osc.receive_time, std::nullopt, body);
+    ++kinect_frames;
+    if (log) {
+      io::KinectBodySample sample;
+      sample.receive_time = osc.receive_time;
+      sample.relative_time_ticks = osc.receive_time.count() / 100;  // no sensor time: the receive time
+      sample.tracking_id = body.tracking_id;
+      for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
+        sample.joints[j].position_m = body.joints[j].camera_position_m;
+        sample.joints[j].orientation_wxyz = {0, 0, 0, 0};  // none in the format
+        sample.joints[j].tracking_state = static_cast<std::uint8_t>(body.joints[j].tracking_state);
+      }
+      log->write_kinect(sample);
+    }
+  };
+
+  const std::optional<Nanoseconds> duration = duration_from_seconds(options.duration_s);
+  ReceiverReport watch_report(watches);
+  Nanoseconds now = start, last_status = start;
+  while (!stop_signal_received() && !(duration && now - start >= *duration)) {
+    pollfd descriptors[2] = {{watches.native_handle(), POLLIN, 0}, {kinect.native_handle(), POLLIN, 0}};
+    Nanoseconds wait = std::chrono::milliseconds(5);
+    if (const auto deadline = kinect.assembler().next_deadline())
+      wait = std::clamp<Nanoseconds>(*deadline - now, Nanoseconds(0), wait);
+    ::poll(descriptors, 2, static_cast<int>(std::chrono::ceil<std::chrono::milliseconds>(wait).count()));
+    watches.poll_once(on_packet);
+    kinect.receive_available(on_body);
+    now = presentpostures::detail::steady_now();
+    live.advance(now);
+    drain(now);
+    const bool ready = !live.bodies().empty() && std::any_of(role_of.begin(), role_of.end(),
+                                                             [](const std::string& s) { return !s.empty(); });
+    guide.step(now, ready, live, [&](pipeline::CalibrationStep step, pipeline::Window window) {
+      write_event(
+          now, {{"event", step == pipeline::CalibrationStep::alignment ? "alignment_pose" : "default_pose"},
+                {"begin_s", seconds_of(window.begin)},
+                {"end_s", seconds_of(window.end)}});
+    });
+    if (now - last_status >= std::chrono::seconds(1)) {
+      watch_report.print(now - start, now - last_status);
+      const adapters::KinectOscCounters& k = kinect.counters();
+      const double interval = seconds_of(now - last_status);
+      std::fprintf(
+          stderr,
+          "  kinect: %.1f bodies/s, %llu messages, rejected %llu, frames complete %llu / repeated %llu / "
+          "quiet gap %llu, missing joints %llu\n",
+          static_cast<double>(kinect_frames - last_kinect_frames) / interval,
+          static_cast<unsigned long long>(k.messages), static_cast<unsigned long long>(k.rejected_total()),
+          static_cast<unsigned long long>(k.frames[0]), static_cast<unsigned long long>(k.frames[1]),
+          static_cast<unsigned long long>(k.frames[2]), static_cast<unsigned long long>(k.missing_joints));
+      std::fprintf(stderr, "  frames: %.1f/s, %llu out, %llu at the deadline; latency %s\n",
+                   static_cast<double>(frames_out - last_frames_out) / interval,
+                   static_cast<unsigned long long>(frames_out),
+                   static_cast<unsigned long long>(live.counters().deadline_frames),
+                   latency.summary().c_str());
+      std::string calibration = "  calibration: " + guide.state();
+      for (const auto& w : live.watches()) calibration += "; " + w.sensor + " " + to_string(w.calibration);
+      std::fprintf(stderr, "%s\n", calibration.c_str());
+      for (auto& sink : sinks)
+        if (const std::string s = sink->status(); !s.empty()) std::fprintf(stderr, "  %s\n", s.c_str());
+      write_event(now, receiver_counts(watches, kinect));
+      last_status = now;
+      last_frames_out = frames_out;
+      last_kinect_frames = kinect_frames;
+    }
+    if (log) log->flush_if_due();
+  }
+  kinect.assembler().flush_all(on_body);
+  live.finish();
+  now = presentpostures::detail::steady_now();
+  drain(now);
+  for (auto& sink : sinks) sink->close();
+  std::fprintf(stderr,
+               "presentpostures: stopped after %.3f s: %llu frames out (%llu at the deadline), %llu bodies, "
+               "%llu watch packets\n",
+               seconds_of(now - start), static_cast<unsigned long long>(frames_out),
+               static_cast<unsigned long long>(live.counters().deadline_frames),
+               static_cast<unsigned long long>(kinect_frames),
+               static_cast<unsigned long long>(watches.counters().accepted));
+  for (auto& sink : sinks)
+    if (const std::string s = sink->status(); !s.empty()) std::fprintf(stderr, "  %s\n", s.c_str());
+  if (log) {
+    write_event(now, receiver_counts(watches, kinect));
+    write_event(now, {{"event", "session_end"}});
+    log->close();
+    std::fprintf(stderr, "presentpostures: wrote %s (%llu bytes)\n", options.record.c_str(),
+                 static_cast<unsigned long long>(log->xdf().bytes_written()));
+  }
+}
+
+}  // namespace
+
+void register_live(CLI::App& app) {
+  auto options = std::make_shared<LiveCommandOptions>();
+  CLI::App* command = app.add_subcommand(
+      "live",
+      "Live capture: watches (UDP) and Kinect bodies (KinectV2-OSC) in, fused frames out (VMC, traces, log)");
+  command->add_option("--bind", options->bind, "IPv4 address to bind both receivers to")
+      ->capture_default_str();
+  command->add_option("--watch-port", options->watch_port, "UDP port for watch packets (0: any, printed)")
+      ->capture_default_str();
+  command->add_option("--kinect-port", options->kinect_port, "UDP port for KinectV2-OSC (0: any, printed)")
+      ->capture_default_str();
+  command->add_option("--vmc", options->vmc, "send VMC bundles to IPv4ADDR:PORT (receivers listen on 39539)");
+  command->add_option("--record", options->record, "write a session log (XDF) of the session");
+  command->add_option("--out", options->out, "write DIR/trace_<setup>.csv (t_ms,x,y,z), as replay does");
+  command->add_option("--setup", options->setup, "the setup sent over VMC: fused, K, KW or KWA")
+      ->capture_default_str();
+  command->add_option("--frame-ms", options->frame_ms, "frame period")->capture_default_str();
+  command
+      ->add_option("--max-latency-ms", options->max_latency_ms,
+                   "a frame leaves at the latest this long after its time")
+      ->capture_default_str();
+  command
+      ->add_option("--duration-s", options->duration_s,
+                   "stop after this many seconds (default: until SIGINT/SIGTERM)")
+      ->check(CLI::PositiveNumber);
+  command->add_option("--wrist-watch", options->wrist_watch, "the watch on the forearm (source-sensor_id)");
+  command->add_option("--arm-watch", options->arm_watch, "the watch on the upper arm (source-sensor_id)");
+  command->add_option("--dominant", options->dominant, "the writing arm")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"right", "left"}));
+  command->add_option("--countdown-s", options->countdown_s, "countdown before each calibration pose")
+      ->capture_default_str();
+  command->add_option("--pose-s", options->pose_s, "how long each calibration pose is held")
+      ->capture_default_str();
+  command->add_flag("--no-calibration", options->no_calibration, "skip the guided calibration poses");
+  command->callback([options] { run(*options); });
+}
+
+}  // namespace presentpostures::cli
