@@ -18,3 +18,10 @@ if(TARGET presentpostures::metrics)
   find_package(nlohmann_json 3 REQUIRED)
   presentpostures_add_benchmark(bench_replay bench_replay.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
 endif()
+if(TARGET presentpostures_osc)
+  # End-to-end loopback latency of the live data path (watch UDP + KinectV2-OSC in, VMC out).
+  find_package(nlohmann_json 3 REQUIRED)
+  presentpostures_add_benchmark(bench_live_io bench_live_io.cpp LIBS presentpostures_osc nlohmann_json::nlohmann_json
+                                Threads::Threads)
+  target_compile_definitions(bench_live_io PRIVATE PRESENTPOSTURES_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/tests/data")
+endif()

@@ -70,6 +70,14 @@ if(PRESENTPOSTURES_BUILD_EXAMPLES)
                      ${PRESENTPOSTURES_TEST_DATA_DIR}/android_rotvec_digit0.csv ${mode})
   endforeach()
 endif()
+find_program(PRESENTPOSTURES_OSCDUMP oscdump)  # liblo-tools: the independent OSC decoder
+if(PRESENTPOSTURES_BUILD_EXAMPLES AND TARGET presentpostures_osc AND PRESENTPOSTURES_OSCDUMP)
+  # send + send-kinect -> live --record --vmc -> oscdump, a watch silent for 5 s, then replay (cli/live_loopback.sh).
+  add_test(NAME cli_live_loopback
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/live_loopback.sh $<TARGET_FILE:presentpostures_cli>
+                   ${PRESENTPOSTURES_OSCDUMP} ${PROJECT_SOURCE_DIR}/examples/data/session_setting2.xdf)
+  set_tests_properties(cli_live_loopback PROPERTIES TIMEOUT 600)
+endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   # `presentpostures resample` and `sync` on good and malformed inputs (exit codes, formats).
   add_test(NAME cli_resample_sync
@@ -80,7 +88,6 @@ endif()
 if(TARGET presentpostures_osc)
   # KinectV2-OSC in and VMC out (liblo); test_vmc decodes with liblo's oscdump (liblo-tools).
   presentpostures_add_test(test_kinect_osc test_kinect_osc.cpp LIBS presentpostures_osc)
-  find_program(PRESENTPOSTURES_OSCDUMP oscdump)
   if(PRESENTPOSTURES_OSCDUMP)
     presentpostures_add_test(test_vmc test_vmc.cpp LIBS presentpostures_osc)
     target_compile_definitions(test_vmc PRIVATE PRESENTPOSTURES_OSCDUMP="${PRESENTPOSTURES_OSCDUMP}")

@@ -123,6 +123,7 @@ class VmcSink : public FrameSink {
   }
 
   void on_frame(const pipeline::LiveFrame& frame, const pipeline::LivePipeline& live, Nanoseconds) override {
+    if (!first_) first_ = frame.time;
     const pipeline::SetupOutput& out = frame.setups[setup_];
     if (!out.body) {
       ++no_pose_;
@@ -134,7 +135,6 @@ class VmcSink : public FrameSink {
     for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
       positions[j] = out.joint_position[j].value_or(fk[j]);
     const bool calibrated = frame.quality.calibrated[0] || frame.quality.calibrated[1];
-    if (!first_) first_ = frame.time;
     sender_.send(adapters::vmc_frame(skeleton, positions, out.body->world_q_bone),
                  static_cast<float>(seconds_of(frame.time - *first_)), calibrated);
   }
@@ -147,7 +147,7 @@ class VmcSink : public FrameSink {
  private:
   adapters::VmcSender sender_;
   std::size_t setup_;
-  std::optional<Nanoseconds> first_;  ///< /VMC/Ext/T is the frame's time since the first frame sent
+  std::optional<Nanoseconds> first_;  ///< /VMC/Ext/T: the frame's time since the first frame out
   std::uint64_t no_pose_ = 0;
 };
 

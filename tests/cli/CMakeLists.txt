@@ -88,3 +88,20 @@ presentpostures_add_cli_test(cli_replay_cmu_truth
   "EXPECT_FILE=${CMAKE_CURRENT_BINARY_DIR}/cmu_replay/traces.svg"
   "EXPECT_FILE_CONTENT=<svg .*truth \\(writing frames\\).*setup KW<.*<polyline")
 set_tests_properties(cli_replay_cmu_truth PROPERTIES FIXTURES_REQUIRED cli_cmu)
+
+if(TARGET presentpostures_osc)
+  # send-kinect and live: malformed options and input exit 2 naming the problem.
+  presentpostures_add_cli_test(cli_send_kinect_bad_to
+    "send-kinect|${PRESENTPOSTURES_TEST_DATA_DIR}/laban_kinect_drawlines.csv|--format|laban|--to|localhost"
+    EXPECT_RC=2 "EXPECT_STDERR=--to: expected IPv4ADDR:PORT, got 'localhost'")
+  presentpostures_add_cli_test(cli_send_kinect_bad_format
+    "send-kinect|${PRESENTPOSTURES_TEST_DATA_DIR}/laban_kinect_drawlines.csv|--format|csv|--to|127.0.0.1:9"
+    EXPECT_RC=2 "EXPECT_STDERR=--format")
+  presentpostures_add_cli_test(cli_send_kinect_bad_file
+    "send-kinect|${data}/bad_number.csv|--format|laban|--to|127.0.0.1:9"
+    EXPECT_RC=2 "EXPECT_STDERR=bad_number.csv:1")
+  presentpostures_add_cli_test(cli_live_bad_setup "live|--setup|KWAX|--watch-port|0|--kinect-port|0"
+    EXPECT_RC=2 "EXPECT_STDERR=--setup: expected K, KW, KWA or fused, got 'KWAX'")
+  presentpostures_add_cli_test(cli_live_bad_vmc "live|--vmc|nowhere|--watch-port|0|--kinect-port|0"
+    EXPECT_RC=2 "EXPECT_STDERR=--vmc: expected IPv4ADDR:PORT, got 'nowhere'")
+endif()
