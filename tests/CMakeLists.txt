@@ -86,6 +86,9 @@ if(TARGET presentpostures::metrics)
   find_package(nlohmann_json 3 REQUIRED)
   presentpostures_add_test(test_replay test_replay.cpp SLOW LIBS presentpostures::metrics nlohmann_json::nlohmann_json
                            SHARDS fusion auto_calibration setting2 table1)
+  # The online pipeline: deadlines, presenter, calibration states, memory, loopback pacing.
+  presentpostures_add_test(test_live test_live.cpp SLOW
+                           LIBS presentpostures::metrics nlohmann_json::nlohmann_json Threads::Threads)
 endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   add_subdirectory(cli)

@@ -396,7 +396,7 @@ class LivePipeline {
   PushStatus push_body(Nanoseconds receive_time, std::optional<Nanoseconds> sensor_time,
                        const kinect_v2::Body& body) {
     ++counters_.body_samples;
-    forget_silent_bodies(receive_time);
+    note_receive(receive_time);
     BodyChannel* channel = find_body(body.tracking_id);
     if (!channel) {
       if (bodies_.size() >= options_.max_bodies) return count(PushStatus::channel_cap);
@@ -404,7 +404,6 @@ class LivePipeline {
       channel = &bodies_.back();
       channel->tracking_id = body.tracking_id;
     }
-    note_receive(receive_time);
     channel->last_receive = receive_time;
     Nanoseconds t = receive_time;
     if (sensor_time) {
@@ -679,7 +678,10 @@ class LivePipeline {
     return status;
   }
 
-  void note_receive(Nanoseconds receive_time) { newest_receive_ = std::max(newest_receive_, receive_time); }
+  void note_receive(Nanoseconds receive_time) {
+    newest_receive_ = std::max(newest_receive_, receive_time);
+    forget_silent_bodies(newest_receive_);
+  }
 
   WatchChannel* find_watch(std::string_view sensor) {
     for (auto& w : watches_)
@@ -818,7 +820,6 @@ class LivePipeline {
         step == CalibrationStep::alignment ? world_q_sensor_aligned_ : world_q_rest_pose_;
     windows_[s] = PendingWindow{{begin, end}, reference};
     for (auto& w : watches_) w.window_samples[s].clear();
-    learn_after_ = std::max(learn_after_, end);
   }
 
   void collect_windows(WatchChannel& channel, Nanoseconds t, const Quaterniond& q) {
@@ -838,6 +839,7 @@ class LivePipeline {
     const std::size_t s = static_cast<std::size_t>(step);
     const PendingWindow pending = *windows_[s];
     windows_[s].reset();
+    learn_after_ = std::max(learn_after_, pending.window.end);
     CalibrationOptionsd calibration = options_.calibration;
     if (step == CalibrationStep::alignment) calibration.world_q_sensor_aligned = pending.reference;
     for (auto& w : watches_) {
