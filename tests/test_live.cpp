@@ -610,3 +610,39 @@ TEST_CASE("the same arrival order gives the same frames at real pacing over loop
   CHECK(with_watches > paced_frames.size() / 2);
   CHECK(paced.counters().watch_packets == sent);
 }
+
+TEST_CASE(
+    "StreamingResampler: advance_to releases frames behind a silent channel; a push after close reopens",
+    "[live][resample]") {
+  StreamingResamplerd resampler(FrameGrid(Nanoseconds(0), milliseconds(10)), 2);
+  const auto q_at = [](std::int64_t ms) { return watch_truth(milliseconds(ms)); };
+  for (std::int64_t ms = 0; ms <= 1000; ms += 10) resampler.push(0, milliseconds(ms), q_at(ms));
+  resampler.push(1, milliseconds(0), q_at(0));
+  resampler.push(1, milliseconds(10), q_at(10));  // then channel 1 falls silent
+  Frame<double> frame;
+  std::vector<Frame<double>> frames;
+  while (resampler.pull(frame)) frames.push_back(frame);
+  REQUIRE(frames.size() == 1);  // frame 1 (10 ms) waits for channel 1's next sample
+  resampler.advance_to(milliseconds(500));
+  while (resampler.pull(frame)) frames.push_back(frame);
+  REQUIRE(frames.size() == 50);
+  for (std::size_t k = 1; k < 50; ++k) {
+    CHECK(frames[k].status[0] == FrameStatus::valid);
+    CHECK(frames[k].status[1] == FrameStatus::missing);
+  }
+  CHECK(resampler.missing_frames() == 49);
+  resampler.close(1);
+  while (resampler.pull(frame)) frames.push_back(frame);
+  REQUIRE(frames.size() == 100);  // channel 0 determined frames up to 99 (990 ms)
+  CHECK(frames[99].status[1] == FrameStatus::after_last);
+  // Channel 1 comes back: no abort, it takes part again from frame 100.
+  CHECK(resampler.push(1, milliseconds(1200), q_at(1200)) == SampleStatus::accepted);
+  for (std::int64_t ms = 1010; ms <= 1300; ms += 10) resampler.push(0, milliseconds(ms), q_at(ms));
+  while (resampler.pull(frame)) frames.push_back(frame);
+  REQUIRE(frames.size() == 120);
+  CHECK(frames[100].status[0] == FrameStatus::valid);
+  REQUIRE(frames[110].status[1] == FrameStatus::valid);
+  // Frame 110 lies between channel 1's samples at 10 ms and 1200 ms: eq. (6).
+  const double s = (1100.0 - 10.0) / (1200.0 - 10.0);
+  CHECK(angular_distance(frames[110].q[1], slerp(q_at(10), q_at(1200), s)) < 1e-9);
+}

@@ -670,6 +670,12 @@ struct Frame {
 /// not yet pulled. Interpolation work is batched through the SIMD kernel and
 /// done at the latest when pull() needs it. Frames equal resample()'s
 /// bit for bit (for channels with no `missing` frames).
+///
+/// A silent channel holds frames back until max_pending_frames (65536: 11
+/// minutes at 100 Hz); a caller that knows the time says so with
+/// advance_to(t), which lets every frame before t leave with the laggards
+/// `missing` (pipeline/live.hpp does this at its deadline). A sample pushed
+/// after close() reopens the channel from the first frame not yet pending.
 template <class Scalar>
 class StreamingResampler {
  public:
@@ -695,7 +701,7 @@ class StreamingResampler {
   SampleStatus push(std::size_t channel_index, Nanoseconds t, const Quaternion<Scalar>& q) {
     PRESENTPOSTURES_ASSERT(channel_index < channels_.size(), "channel index out of range");
     Channel& channel = channels_[channel_index];
-    PRESENTPOSTURES_ASSERT(!channel.closed, "push() after close()");
+    if (channel.closed) reopen(channel);
     Quaternion<Scalar> admitted;
     const SampleStatus status = detail::admit_sample(t, q, channel.count > 0 ? &channel.last_t : nullptr,
                                                      channel.count > 0 ? &channel.last_q : nullptr, admitted);
@@ -790,6 +796,18 @@ class StreamingResampler {
   const SampleCounts& sample_counts(std::size_t channel_index) const {
     return channels_.at(channel_index).counts;
   }
+  /// Every channel is taken to have determined the frames before t: the
+  /// ones a channel has not (it is silent) leave with it `missing` (counted
+  /// in missing_frames()), so pull() never waits for a frame before t.
+  void advance_to(Nanoseconds t) {
+    const std::int64_t end = grid_.first_at_or_after(t);  // frames k < end have t_k < t
+    const std::int64_t from = std::max(forced_until_, next_emit_);
+    if (end <= from) return;
+    ensure_pending(end - 1);
+    for (std::int64_t k = from; k < end; ++k)
+      if (!channels_determined(k)) ++missing_frames_;
+    forced_until_ = end;
+  }
   /// Frames emitted with a `missing` channel because it lagged too far.
   std::size_t missing_frames() const { return missing_frames_; }
   /// Frames waiting to be pulled or determined.
@@ -805,6 +823,13 @@ class StreamingResampler {
     SampleCounts counts;
     bool closed = false;
   };
+
+  // A sample after close(): the frames already pending stay after_last; the
+  // channel determines the ones after them again.
+  void reopen(Channel& channel) {
+    channel.closed = false;
+    channel.next_frame = std::max(next_emit_ + static_cast<std::int64_t>(pending_frames()), forced_until_);
+  }
 
   bool channels_determined(std::int64_t k) const {
     for (const Channel& channel : channels_)

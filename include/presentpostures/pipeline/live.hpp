@@ -623,6 +623,9 @@ class LivePipeline {
     channel->fixed_clock = clock;
   }
   void set_kinect_clock(const ClockEstimator& clock) { fixed_kinect_clock_ = clock; }
+  /// The fused corrections do not learn before t (a replay knows where its
+  /// calibration windows end before it reads them).
+  void hold_learning_until(Nanoseconds t) { learn_after_ = std::max(learn_after_, t); }
 
  private:
   struct PendingWindow {
