@@ -17,6 +17,7 @@ if(TARGET presentpostures::metrics)
   presentpostures_add_benchmark(bench_metrics bench_metrics.cpp LIBS presentpostures::metrics)
   find_package(nlohmann_json 3 REQUIRED)
   presentpostures_add_benchmark(bench_replay bench_replay.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
+  presentpostures_add_benchmark(bench_live bench_live.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
 endif()
 if(TARGET presentpostures_osc)
   # End-to-end loopback latency of the live data path (watch UDP + KinectV2-OSC in, VMC out).
