@@ -160,7 +160,9 @@ void BM_LiveLoopbackLatency(benchmark::State& state) {
       drain(sent);
     };
     const auto on_body = [&](const adapters::OscBodyFrame& body) {
-      live.push_body(body.receive_time, std::nullopt, body.body);
+      kinect_v2::Body with_orientations = body.body;
+      adapters::derive_orientations(with_orientations);
+      live.push_body(body.receive_time, std::nullopt, with_orientations);
       Nanoseconds sent{0};
       {
         std::lock_guard<std::mutex> lock(mutex);

@@ -368,3 +368,66 @@ TEST_CASE("the receiver over loopback: frames from datagrams, oversized datagram
   }
   INFO(receiver.describe());
 }
+
+TEST_CASE("orientations from positions: the rest pose, any rigid turn of it, and the SDK's bone axes",
+          "[kinect_osc]") {
+  const auto skeleton = kinect_v2::skeleton<double>();
+  const auto rest = skeleton.rest_pose();
+  std::mt19937 random(11);
+  std::normal_distribution<double> normal;
+  for (int n = 0; n < 200; ++n) {
+    // n == 0: the rest pose itself; then random rigid turns of it.
+    const Quaterniond turn =
+        n == 0 ? Quaterniond::Identity()
+               : Quaterniond(normal(random), normal(random), normal(random), normal(random)).normalized();
+    std::vector<Quaterniond> turned;
+    for (const auto& q : rest) turned.push_back(turn * q);
+    const auto positions = skeleton.joint_positions(Eigen::Vector3d(0.2, -0.3, 2.4), turned);
+    kinect_v2::Body body;
+    for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
+      for (int c = 0; c < 3; ++c)
+        body.joints[j].camera_position_m[static_cast<std::size_t>(c)] = positions[j][c];
+    derive_orientations(body);
+    for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
+      INFO(kinect_v2::joint_names[j] << " turn " << n);
+      const auto& q = body.joints[j].orientation_xyzw;
+      if (kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))) {
+        CHECK(!q);
+        continue;
+      }
+      REQUIRE(q);
+      const Quaterniond derived((*q)[3], (*q)[0], (*q)[1], (*q)[2]);
+      CHECK(derived.angularDistance(turned[j]) < 1e-6);
+    }
+  }
+  // The real KERAAL recording has the SDK's orientations: the derived bones point the same way.
+  const auto recording = io::read_keraal_file(
+      std::string(PRESENTPOSTURES_TEST_DATA_DIR) + "/keraal_G3_kinect_ELK_P1T1.txt", 30.0);
+  double worst_axis = 0;
+  for (const auto& frame : recording.frames) {
+    kinect_v2::Body body = frame.bodies[0];
+    derive_orientations(body);
+    for (std::size_t j = 1; j < kinect_v2::joint_count; ++j) {
+      if (kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))) continue;
+      const auto& sdk = *frame.bodies[0].joints[j].orientation_xyzw;
+      const auto& ours = *body.joints[j].orientation_xyzw;
+      const Eigen::Vector3d sdk_axis = Quaterniond(sdk[3], sdk[0], sdk[1], sdk[2]) * Eigen::Vector3d::UnitY();
+      const Eigen::Vector3d our_axis =
+          Quaterniond(ours[3], ours[0], ours[1], ours[2]) * Eigen::Vector3d::UnitY();
+      worst_axis = std::max(worst_axis, std::acos(std::min(1.0, sdk_axis.dot(our_axis))));
+    }
+  }
+  INFO("worst bone axis difference to the SDK " << worst_axis * 180 / 3.14159265358979 << " deg");
+  // The SDK's axis runs parent -> joint (tests/data/README.md); the file's rounded positions
+  // move short bones' directions by up to 0.14 deg.
+  CHECK(worst_axis < 0.5 * 3.14159265358979 / 180);
+  // A missing end leaves that bone and every bone below it without orientation.
+  kinect_v2::Body body = recording.frames[0].bodies[0];
+  body.joints[kinect_v2::index(kinect_v2::JointType::ElbowLeft)].camera_position_m[0] =
+      std::numeric_limits<double>::quiet_NaN();
+  derive_orientations(body);
+  CHECK(!body.joints[kinect_v2::index(kinect_v2::JointType::ElbowLeft)].orientation_xyzw);
+  CHECK(!body.joints[kinect_v2::index(kinect_v2::JointType::WristLeft)].orientation_xyzw);
+  CHECK(!body.joints[kinect_v2::index(kinect_v2::JointType::HandLeft)].orientation_xyzw);
+  CHECK(body.joints[kinect_v2::index(kinect_v2::JointType::ElbowRight)].orientation_xyzw);
+}

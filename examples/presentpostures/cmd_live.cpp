@@ -427,6 +427,7 @@ void run(const LiveCommandOptions& options) {
     for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
       if (!((osc.joints_received >> j) & 1u))
         body.joints[j].camera_position_m.fill(std::numeric_limits<double>::quiet_NaN());
+    adapters::derive_orientations(body);
     live.push_body(osc.receive_time, std::nullopt, body);
     ++kinect_frames;
     if (log) {
@@ -436,7 +437,10 @@ void run(const LiveCommandOptions& options) {
       sample.tracking_id = body.tracking_id;
       for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
         sample.joints[j].position_m = body.joints[j].camera_position_m;
-        sample.joints[j].orientation_wxyz = {0, 0, 0, 0};  // none in the format
+        // Derived from the positions (the format has none); zero where there is none.
+        const auto& q = body.joints[j].orientation_xyzw;
+        sample.joints[j].orientation_wxyz =
+            q ? std::array<double, 4>{(*q)[3], (*q)[0], (*q)[1], (*q)[2]} : std::array<double, 4>{0, 0, 0, 0};
         sample.joints[j].tracking_state = static_cast<std::uint8_t>(body.joints[j].tracking_state);
       }
       log->write_kinect(sample);

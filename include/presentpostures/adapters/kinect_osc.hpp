@@ -152,8 +152,8 @@ struct OscBodyFrame {
   Nanoseconds receive_time{};       ///< of the frame's first message
   Nanoseconds last_receive_time{};  ///< of its last message
   /// Positions and tracking states as sent; orientation_xyzw is nullopt for
-  /// every joint (the format has none: kinect_v2::body_pose derives bone
-  /// directions from positions). Joints that did not arrive are NotTracked at 0.
+  /// every joint (the format has none; derive_orientations below fills them
+  /// from the positions). Joints that did not arrive are NotTracked at 0.
   kinect_v2::Body body;
   std::uint32_t joints_received = 0;  ///< bit j: joint j arrived
   std::array<HandData, 2> hands{};    ///< left, right
@@ -393,7 +393,8 @@ class KinectOscAssembler {
         if (!std::isfinite(position[c])) return reject(OscRejection::not_finite);
         if (std::fabs(position[c]) > options_.max_abs_position_m) return reject(OscRejection::out_of_range);
       }
-      const auto state = kinect_osc_detail::name_index(tracking_state_names, kinect_osc_detail::arg_string(argv[3]));
+      const auto state =
+          kinect_osc_detail::name_index(tracking_state_names, kinect_osc_detail::arg_string(argv[3]));
       if (!state) return reject(OscRejection::unknown_tracking_state);
       OscBodyFrame* frame = open_frame(*tracking_id, receive_time, bit(*joint), false, 0, on_frame);
       if (frame == nullptr) return reject(OscRejection::body_cap_reached);
@@ -411,7 +412,8 @@ class KinectOscAssembler {
         return reject(OscRejection::unknown_address);
       }
       if (types != "ss") return reject(OscRejection::wrong_types);
-      const auto state = kinect_osc_detail::name_index(hand_state_names, kinect_osc_detail::arg_string(argv[0]));
+      const auto state =
+          kinect_osc_detail::name_index(hand_state_names, kinect_osc_detail::arg_string(argv[0]));
       const std::string_view confidence(kinect_osc_detail::arg_string(argv[1]));
       if (!state || (confidence != "Low" && confidence != "High"))
         return reject(OscRejection::unknown_hand_state);
@@ -561,6 +563,64 @@ class KinectOscReceiver {
   std::uint16_t port_ = 0;
   std::vector<std::uint8_t> buffer_;
 };
+
+// ---------------------------------------------------------------------------
+// Orientations from positions
+
+/// Fills joint orientations from the positions, for sources without any
+/// (KinectV2-OSC): the pipeline, like the SDK stream, then has an
+/// orientation for every non-leaf bone. Rule (docs/live-io.md):
+///  - root (SpineBase): local y along SpineBase -> SpineMid, local x towards
+///    the presenter's left along HipRight -> HipLeft (made orthogonal to y),
+///    z = x cross y; this is the skeleton's rest frame for a presenter facing
+///    the sensor;
+///  - every other non-leaf bone J: the parent's rotation from its rest
+///    applied to J's rest orientation (so twist is inherited down the chain),
+///    then swung by the shortest arc onto parent(J) -> J.
+/// Leaves keep no orientation (as the SDK's zero quaternions); so does a
+/// bone with a non-finite or coincident end, and every bone below it.
+inline void derive_orientations(kinect_v2::Body& body) {
+  static const Skeleton<double> skeleton = kinect_v2::skeleton<double>();
+  using V = Eigen::Vector3d;
+  std::array<std::optional<Quaterniond>, joint_count> world;
+  const auto position = [&](JointType j) -> std::optional<V> {
+    const auto& p = body.joints[kinect_v2::index(j)].camera_position_m;
+    const V v(p[0], p[1], p[2]);
+    if (!v.allFinite()) return std::nullopt;
+    return v;
+  };
+  for (const std::size_t j : skeleton.evaluation_order()) {
+    const auto joint = static_cast<JointType>(j);
+    body.joints[j].orientation_xyzw.reset();
+    if (kinect_v2::is_leaf(joint)) continue;
+    const std::size_t parent = skeleton.bone(j).parent;
+    if (parent == no_parent) {
+      const auto base = position(JointType::SpineBase), up = position(JointType::SpineMid);
+      const auto left = position(JointType::HipLeft), right = position(JointType::HipRight);
+      if (!base || !up || !left || !right) continue;
+      const V y = *up - *base;
+      V x = *left - *right;
+      if (!(y.norm() > 1e-6)) continue;
+      const V y_unit = y.normalized();
+      x -= x.dot(y_unit) * y_unit;
+      if (!(x.norm() > 1e-6)) continue;
+      Eigen::Matrix3d frame;
+      frame.col(0) = x.normalized();
+      frame.col(1) = y_unit;
+      frame.col(2) = frame.col(0).cross(frame.col(1));
+      world[j] = Quaterniond(frame).normalized();
+    } else {
+      const auto from = position(static_cast<JointType>(parent)), to = position(joint);
+      if (!world[parent] || !from || !to || !((*to - *from).norm() > 1e-6)) continue;
+      const Quaterniond reference((*world[parent] * skeleton.bone(parent).world_q_bone_rest.conjugate() *
+                                   skeleton.bone(j).world_q_bone_rest)
+                                      .normalized());
+      world[j] = kinect_v2::orientation_towards(reference, V(*to - *from));
+    }
+    const Quaterniond& q = *world[j];
+    body.joints[j].orientation_xyzw = std::array<double, 4>{q.x(), q.y(), q.z(), q.w()};
+  }
+}
 
 // ---------------------------------------------------------------------------
 // Sending (the same format, for tests, demos and `presentpostures send-kinect`)
