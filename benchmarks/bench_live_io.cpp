@@ -20,6 +20,8 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <map>
 #include <mutex>
@@ -193,9 +195,28 @@ void BM_LiveLoopbackLatency(benchmark::State& state) {
       if (found != completed_by.end() && found->second.count() > 0)
         latency_us.push_back(static_cast<double>((at - found->second).count()) * 1e-3);
     }
+    std::size_t by_push = 0;
+    for (const auto& entry : completed_by) by_push += entry.second.count() > 0 ? 1 : 0;
+    state.counters["frames_by_push"] = static_cast<double>(by_push);
+    state.counters["deadline_frames"] = static_cast<double>(live.counters().deadline_frames);
+    if (const char* debug = std::getenv("BENCH_LIVE_IO_DEBUG"); debug != nullptr) {
+      std::size_t shown = 0;
+      for (const auto& [t, at] : arrivals)
+        if (shown++ < 5) std::fprintf(stderr, "arrival T=%.6f\n", static_cast<double>(t));
+      shown = 0;
+      for (const auto& [index, sent] : completed_by)
+        if (shown++ < 5)
+          std::fprintf(stderr, "frame %lld first %lld sent %lld\n", static_cast<long long>(index),
+                       static_cast<long long>(first_index), static_cast<long long>(sent.count()));
+    }
     std::sort(latency_us.begin(), latency_us.end());
+    state.counters["frames_out"] = static_cast<double>(live.counters().frames);
+    state.counters["bundles_sent"] = static_cast<double>(vmc.sent() + vmc.failed());
+    state.counters["bundles_received"] = static_cast<double>(arrivals.size());
+    state.counters["bodies"] = static_cast<double>(bodies);
+    state.counters["watch_packets"] = static_cast<double>(watches.counters().accepted);
     if (latency_us.empty()) {
-      state.SkipWithError("no VMC bundle arrived");
+      state.SkipWithError("no VMC bundle of a datagram-completed frame arrived");
       return;
     }
     const auto at = [&](double q) {
@@ -207,7 +228,6 @@ void BM_LiveLoopbackLatency(benchmark::State& state) {
     state.counters["max_us"] = latency_us.back();
     state.counters["frames"] = static_cast<double>(latency_us.size());
     state.counters["late_bundles"] = static_cast<double>(completed_by.size() - arrivals.size());
-    state.counters["bodies"] = static_cast<double>(bodies);
   }
 }
 BENCHMARK(BM_LiveLoopbackLatency)->Arg(10)->Unit(benchmark::kSecond)->Iterations(1);

@@ -86,7 +86,7 @@ sleep 5 # both watches silent; the Kinect goes on
 watch_pid=$!
 pids+=("$watch_pid")
 sleep 6
-kill -TERM "$watch_pid" "$kinect_pid"
+kill -TERM "$watch_pid" "$kinect_pid" 2>/dev/null || true
 wait "$watch_pid" || fail "send (second run) did not stop cleanly"
 wait "$kinect_pid" || fail "send-kinect did not stop cleanly"
 sleep 0.5
@@ -107,7 +107,7 @@ grep -q 'calibration: 127.0.0.1-.* pose: \(accepted\|REFUSED\)' "$work/live.err"
 
 # VMC bundles: 19 bones each, unit quaternions, times without a gap.
 awk '$2 == "/VMC/Ext/Bone/Pos" { ++bones; names[$4] = 1
-       n = $9 * $9 + $10 * $10 + $11 * $11 + $12 * $12; if (n < 0.99998 || n > 1.00002) { print "not unit: " $0; bad = 1 } }
+       n = $8 * $8 + $9 * $9 + $10 * $10 + $11 * $11; if (n < 0.99998 || n > 1.00002) { print "not unit: " $0; bad = 1 } }
      $2 == "/VMC/Ext/T" { ++bundles; if (bundles > 1 && $4 - last > gap) gap = $4 - last; last = $4 }
      END { k = 0; for (b in names) ++k
            printf "vmc: %d bundles, %d bone messages, %d bone names, largest gap %.3f s\n", bundles, bones, k, gap
