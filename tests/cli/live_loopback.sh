@@ -8,7 +8,10 @@
 #   every bundle has the 19 bones with unit quaternions, and the decoded
 #   right hand (forward kinematics over the local transforms, mirrored back)
 #   is the live wrist trace of the same frame; the recording replays with
-#   `replay`, whose trace is compared with the live one (bound below).
+#   `replay`, whose trace is compared with the live one: replay.hpp is not yet
+#   the online pipeline (three passes, final clock fit, the Kinect times through
+#   its clock fit), so the traces are not equal; bound: worst 3 cm over more than
+#   1000 common frames (measured: mean 1.2 cm, worst 2.0 cm, docs/live-io.md).
 #   live_loopback.sh CLI OSCDUMP SESSION.xdf
 set -euo pipefail
 cli=$1
@@ -151,7 +154,8 @@ awk -F, 'NR == FNR { if (FNR > 1 && $2 != "nan") live[$1] = $2 " " $3 " " $4; ne
   FNR > 1 && $2 != "nan" && ($1 in live) { split(live[$1], w, " "); ++n
     d = sqrt(($2 - w[1])^2 + ($3 - w[2])^2 + ($4 - w[3])^2); sum += d; if (d > worst) worst = d; if (d == 0) ++equal }
   END { if (n == 0) { print "replay vs live: no common frames"; exit 1 }
-        printf "replay vs live (fused wrist): %d common frames, %d equal, mean %.4f m, worst %.4f m\n", n, equal, sum / n, worst }' \
+        printf "replay vs live (fused wrist): %d common frames, %d equal, mean %.4f m, worst %.4f m\n", n, equal, sum / n, worst
+        exit !(n > 1000 && worst < 0.03) }' \
   "$work/live/trace_fused.csv" "$work/replay/trace_fused.csv" >"$work/replay_summary.txt" ||
   fail "replay trace: $(cat "$work/replay_summary.txt")"
 cat "$work/replay_summary.txt"
