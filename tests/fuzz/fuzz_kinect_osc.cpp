@@ -2,8 +2,9 @@
 // the input is cut into datagrams (a 2-byte big-endian length before each,
 // the rest of the input when it runs short) fed at increasing receive times,
 // with flushes in between. Every message ends in exactly one counted
-// outcome, at most max_bodies frames are open, and every frame emitted holds
-// finite, in-range positions of known tracking states.
+// outcome, at most max_bodies frames are open, every frame emitted holds
+// finite, in-range positions of known tracking states, and the orientations
+// derive_orientations makes of them are unit quaternions.
 
 #include <cmath>
 #include <cstddef>
@@ -28,6 +29,15 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       for (const double v : joint.camera_position_m)
         if (!std::isfinite(v) || std::fabs(v) > options.max_abs_position_m) __builtin_trap();
     }
+    // Orientations derived from any such positions are unit quaternions or absent.
+    kinect_v2::Body body = frame.body;
+    derive_orientations(body);
+    for (const auto& joint : body.joints)
+      if (joint.orientation_xyzw) {
+        const auto& q = *joint.orientation_xyzw;
+        const double norm = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+        if (!(std::fabs(norm - 1) < 1e-9)) __builtin_trap();
+      }
   };
   Nanoseconds t{0};
   std::size_t offset = 0;
