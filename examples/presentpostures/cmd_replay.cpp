@@ -26,7 +26,9 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -53,6 +55,9 @@ struct ReplayCommandOptions {
   std::string calibration;
   std::string truth;
   std::string out;
+  bool strict = false;
+  std::string kinect_latency = "auto";
+  pipeline::ReplayOptions limits;  ///< only the calibration limits are taken from here
 };
 
 constexpr std::size_t figure_windows_per_shape = 5;
@@ -214,7 +219,8 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
 /// normal): a bias common to the trace that no sensor of the session
 /// observes, so every setup anchored at these joints keeps it.
 nlohmann::json kinect_bias_check(const pipeline::Replay& replay) {
-  const auto& truth = replay.events().simulation_truth->value("kinect_joint_bias_m", nlohmann::json::object());
+  const auto& truth =
+      replay.events().simulation_truth->value("kinect_joint_bias_m", nlohmann::json::object());
   const auto side = replay.events().dominant;
   nlohmann::json out = nlohmann::json::object();
   for (const auto joint : {kinect_v2::shoulder(side), kinect_v2::elbow(side), kinect_v2::wrist(side)}) {
@@ -301,10 +307,35 @@ void run(const ReplayCommandOptions& options) {
     replay_options.frame = Nanoseconds(static_cast<std::int64_t>(std::llround(options.frame_ms * 1e6)));
   if (options.calibration == "auto") replay_options.calibration_mode = pipeline::CalibrationMode::automatic;
   if (options.calibration == "poses") replay_options.calibration_mode = pipeline::CalibrationMode::poses;
+  replay_options.calibration.max_spread_deg = options.limits.calibration.max_spread_deg;
+  replay_options.auto_min_speed = options.limits.auto_min_speed;
+  replay_options.auto_max_residual_deg = options.limits.auto_max_residual_deg;
+  replay_options.auto_max_split_deg = options.limits.auto_max_split_deg;
+  replay_options.max_heading_disagreement_deg = options.limits.max_heading_disagreement_deg;
+  replay_options.latency.min_correlation = options.limits.latency.min_correlation;
+  if (options.kinect_latency == "off") {
+    replay_options.compensate_latency = false;
+  } else if (options.kinect_latency != "auto") {
+    char* end = nullptr;
+    const double ms = std::strtod(options.kinect_latency.c_str(), &end);
+    if (end == options.kinect_latency.c_str() || *end != '\0' || !std::isfinite(ms) || std::abs(ms) > 1000)
+      throw InputError({"command line", std::nullopt, std::nullopt, std::nullopt},
+                       "--kinect-latency: 'auto', 'off' or milliseconds in [-1000, 1000], not '" +
+                           options.kinect_latency + "'");
+    replay_options.kinect_latency = Nanoseconds(static_cast<std::int64_t>(std::llround(ms * 1e6)));
+  }
   std::filesystem::create_directories(options.out);
 
   pipeline::Replay replay(options.input, replay_options);
   replay.prepare();
+  const auto print_diagnostics = [&](std::size_t from) {
+    for (std::size_t i = from; i < replay.diagnostics().size(); ++i)
+      std::fprintf(stderr, "replay: %s: %s %s: %s\n", replay.diagnostics()[i].severity.c_str(),
+                   replay.diagnostics()[i].sensor.c_str(), replay.diagnostics()[i].step.c_str(),
+                   replay.diagnostics()[i].message.c_str());
+  };
+  print_diagnostics(0);
+  const std::size_t prepare_diagnostics = replay.diagnostics().size();
   if (replay.watch_only()) {
     write_watch_only(replay, options);
     return;
@@ -407,6 +438,7 @@ void run(const ReplayCommandOptions& options) {
           100.0 * static_cast<double>(done) / static_cast<double>(std::max<std::size_t>(1, frame_count)));
   });
   if (progress) std::fprintf(stderr, "\n");
+  print_diagnostics(prepare_diagnostics);
   for (std::size_t s = 0; s < setups.size(); ++s) {
     bvh[s]->finish();
     trace_files[s]->close();
@@ -440,9 +472,52 @@ void run(const ReplayCommandOptions& options) {
     if (watch.role && !watch.automatic) j["bone_offset"] = offset_json(watch.bone);
     if (watch.automatic) j["auto_calibration"] = auto_calibration_json(*watch.automatic);
     if (watch.role) j["calibration"] = !watch.sensor ? "none" : watch.automatic ? "auto" : "poses";
+    if (watch.automatic_split_deg) j["auto_calibration_split_deg"] = *watch.automatic_split_deg;
+    if (watch.role) {
+      // Per-watch status: "ok", "doubtful" or "refused", with the diagnostics that made it so.
+      std::string status = watch.sensor ? "ok" : "refused";
+      nlohmann::json reasons = nlohmann::json::array();
+      for (const auto& d : replay.diagnostics())
+        if (d.sensor == watch.identity) {
+          reasons.push_back(d.message);
+          if (watch.sensor && d.severity == "doubtful") status = "doubtful";
+        }
+      j["calibration_status"] = status;
+      j["calibration_reasons"] = reasons;
+    }
     watches.push_back(j);
   }
   report["watches"] = watches;
+  nlohmann::json diagnostics = nlohmann::json::array();
+  const auto number = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+  for (const auto& d : replay.diagnostics())
+    diagnostics.push_back({{"sensor", d.sensor},
+                           {"step", d.step},
+                           {"severity", d.severity},
+                           {"measured", number(d.measured)},
+                           {"limit", number(d.limit)},
+                           {"message", d.message}});
+  report["diagnostics"] = diagnostics;
+  const auto& latency = replay.latency();
+  report["kinect_latency"] = {
+      {"shift_ms", to_milliseconds(replay.kinect_shift())},
+      {"mode", options.kinect_latency},
+      {"estimated_ms", latency.delay ? nlohmann::json(to_milliseconds(*latency.delay)) : nlohmann::json()},
+      {"correlation", latency.correlation},
+      {"pairs", latency.pairs},
+      {"watch_rms_speed_rad_s", latency.watch_rms_speed},
+      {"refusal", latency.reason}};
+  if (replay.events().simulation_truth && replay.events().simulation_truth->contains("kinect_latency_ms")) {
+    const auto& t = *replay.events().simulation_truth;
+    const double relative = t.value("kinect_latency_ms", 0.0) - t.value("watch_base_delay_ms", 0.0);
+    report["kinect_latency"]["simulated_relative_ms"] = relative;
+  }
+  report["default_pose_heading_deg"] = {
+      {"kinect", replay.kinect_heading() ? nlohmann::json(detail::degrees(*replay.kinect_heading()))
+                                         : nlohmann::json()},
+      {"event",
+       replay.event_heading() ? nlohmann::json(detail::degrees(*replay.event_heading())) : nlohmann::json()},
+      {"limit", options.limits.max_heading_disagreement_deg}};
   if (replay.events().simulation_truth) {
     report["simulation_check"] = truth_check(replay);
     report["simulation_kinect_bias"] = kinect_bias_check(replay);
@@ -527,6 +602,9 @@ void run(const ReplayCommandOptions& options) {
     }
   }
   std::ofstream(options.out + "/report.json") << report.dump(2) << '\n';
+  if (options.strict)
+    for (const auto& d : replay.diagnostics())
+      if (d.step == "setup" && d.severity == "refused") throw std::runtime_error("--strict: " + d.message);
 }
 
 }  // namespace
@@ -551,6 +629,44 @@ void register_replay(CLI::App& app) {
                    "true wrist path (simulate --truth, t_ms,x,y,z): trace errors; figure without a pattern")
       ->check(CLI::ExistingFile);
   command->add_option("--out", options->out, "output directory")->required();
+  command->add_flag("--strict", options->strict,
+                    "exit non-zero when a requested setup has no trace (after writing the outputs)");
+  command
+      ->add_option(
+          "--kinect-latency", options->kinect_latency,
+          "the Kinect's delay after the watches: auto (estimated from the motion), off, or milliseconds")
+      ->capture_default_str();
+  auto& limits = options->limits;
+  command
+      ->add_option("--max-pose-spread-deg", limits.calibration.max_spread_deg,
+                   "alignment and default pose: refuse a window whose samples lie further from their mean")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  command
+      ->add_option("--auto-min-speed", limits.auto_min_speed,
+                   "automatic calibration: use only instants where the watch turns at least this fast, rad/s")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  command
+      ->add_option("--auto-max-residual-deg", limits.auto_max_residual_deg,
+                   "automatic calibration: refuse a solve whose residual RMS exceeds this")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  command
+      ->add_option("--auto-max-split-deg", limits.auto_max_split_deg,
+                   "automatic calibration: refuse when the window's halves disagree by more than this")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  command
+      ->add_option("--max-heading-disagreement-deg", limits.max_heading_disagreement_deg,
+                   "default pose: above this the Kinect's heading replaces the event's (reported)")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  command
+      ->add_option("--latency-min-correlation", limits.latency.min_correlation,
+                   "Kinect latency: refuse the estimate below this correlation")
+      ->check(CLI::Range(-1.0, 1.0))
+      ->capture_default_str();
   command->callback([options] { run(*options); });
 }
 

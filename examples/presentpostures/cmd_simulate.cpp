@@ -38,6 +38,9 @@ void run(const SimulateOptions& options) {
     presenter = std::make_unique<sim::BvhPresenter>(io::read_bvh_file<double>(options.motion),
                                                     presenter_options, options.motion);
   }
+  if (options.simulation.kinect.latency_min_ms > options.simulation.kinect.latency_max_ms)
+    throw InputError({"command line", std::nullopt, std::nullopt, std::nullopt},
+                     "--kinect-latency-min-ms is above --kinect-latency-max-ms");
   sim::Simulator simulator(options.simulation, std::move(presenter));
   std::ofstream truth(options.truth);
   if (!truth)
@@ -78,6 +81,32 @@ void register_simulate(CLI::App& app) {
       ->add_option("--motion", options->motion,
                    "drive the presenter from a recorded BVH (CMU skeleton names, first frame a T-pose)")
       ->check(CLI::ExistingFile);
+  auto& kinect = options->simulation.kinect;
+  command
+      ->add_option("--kinect-latency-min-ms", kinect.latency_min_ms,
+                   "the session's Kinect latency is drawn uniformly from [min, max] ms")
+      ->check(CLI::Range(0.0, 1000.0))
+      ->capture_default_str();
+  command->add_option("--kinect-latency-max-ms", kinect.latency_max_ms, "see --kinect-latency-min-ms")
+      ->check(CLI::Range(0.0, 1000.0))
+      ->capture_default_str();
+  auto& pose = options->simulation.default_pose_wobble;
+  command
+      ->add_option("--pose-sway-deg", pose.sway_deg,
+                   "default pose: peak sway per axis of each dominant-arm bone, degrees (0.2-0.6 Hz)")
+      ->check(CLI::Range(0.0, 45.0))
+      ->capture_default_str();
+  command
+      ->add_option("--pose-tremor-deg", pose.tremor_deg,
+                   "default pose: peak tremor per axis, degrees (8-12 Hz)")
+      ->check(CLI::Range(0.0, 45.0))
+      ->capture_default_str();
+  auto& alignment = options->simulation.watch.alignment_wobble;
+  command
+      ->add_option("--alignment-sway-deg", alignment.sway_deg,
+                   "alignment pose: peak sway per axis of each hand-held watch, degrees (0.2-0.6 Hz)")
+      ->check(CLI::Range(0.0, 45.0))
+      ->capture_default_str();
   command->add_option("-o,--output", options->output, "session log (XDF)")->required();
   command->add_option("--truth", options->truth, "true wrist path CSV (t_ms,x,y,z)")->required();
   command->callback([options] { run(*options); });

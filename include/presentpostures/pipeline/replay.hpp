@@ -47,6 +47,7 @@
 #include <presentpostures/clock.hpp>
 #include <presentpostures/fusion.hpp>
 #include <presentpostures/io/session_log.hpp>
+#include <presentpostures/latency.hpp>
 #include <presentpostures/metrics.hpp>
 #include <presentpostures/pattern.hpp>
 #include <presentpostures/pipeline/session_events.hpp>
@@ -99,6 +100,37 @@ struct ReplayOptions {
   /// ...using at most this many pairs, evenly spaced.
   std::size_t auto_calibration_pairs = 600;
   AutoCalibrationOptionsd auto_calibration = kinect_auto_calibration_options();
+  /// Automatic calibration uses only instants where the watch turns at
+  /// least this fast (rad/s, over +-250 ms): a watch lying on the table or
+  /// an arm at rest tells nothing and, off its bone, spoils the solve.
+  double auto_min_speed = 0.2;
+  /// ...refuses a solve whose residual RMS exceeds this (degrees)...
+  double auto_max_residual_deg = 15;
+  /// ...and one whose halves (first and second half of its pairs in time),
+  /// solved alone, give coordinate offsets further apart than this (degrees).
+  double auto_max_split_deg = 10;
+  /// The Kinect's delay after the watches (latency.hpp): estimated from the
+  /// first `latency_window` after the calibration poses and subtracted from
+  /// every Kinect time, in every setup. A fixed value skips the estimate.
+  bool compensate_latency = true;
+  std::optional<Nanoseconds> kinect_latency;
+  Nanoseconds latency_window = std::chrono::seconds(120);
+  LatencyOptionsd latency;
+  /// The default pose's heading: the Kinect's (shoulder and hip lines in the
+  /// window) is used where the event gives none or the two disagree by
+  /// more than this (degrees); both are reported.
+  double max_heading_disagreement_deg = 10;
+};
+
+/// A refused or doubtful step, for stderr and report.json: which sensor,
+/// which step, the measured value and its limit.
+struct CalibrationDiagnostic {
+  std::string sensor;  ///< watch identity, "kinect" or a setup name
+  std::string
+      step;  ///< "coordinate_offset", "bone_offset", "auto_calibration", "latency", "heading", "setup"
+  std::string severity;  ///< "refused" or "doubtful"
+  double measured = NAN, limit = NAN;
+  std::string message;
 };
 
 /// One watch as the replay sees it.
@@ -112,7 +144,8 @@ struct WatchChannel {
   Nanoseconds first_common{0}, last_common{0};
   OffsetEstimate<double> coordinate, bone;                   ///< calibration from the poses
   std::optional<AutoCalibrationEstimate<double>> automatic;  ///< calibration from motion, when tried
-  std::optional<CalibratedSensord> sensor;                   ///< the calibration in use
+  std::optional<double> automatic_split_deg;  ///< the halves' disagreement, when both halves solved
+  std::optional<CalibratedSensord> sensor;    ///< the calibration in use
 };
 
 struct KinectChannel {
@@ -214,6 +247,16 @@ class Replay {
   /// No Kinect body: frames carry the watches' own orientations, no traces.
   bool watch_only() const { return !kinect_.presenter; }
   std::uint64_t late_samples() const { return late_samples_; }
+  /// The Kinect latency estimate (prepare()); kinect_shift() is what was subtracted from Kinect times.
+  const LatencyEstimate<double>& latency() const { return latency_; }
+  Nanoseconds kinect_shift() const { return kinect_shift_; }
+  /// The default pose's heading (rad about world +y): from the Kinect skeleton, and the one in use.
+  std::optional<double> kinect_heading() const { return kinect_heading_; }
+  std::optional<double> event_heading() const { return event_heading_; }
+  /// The rotation of the rest pose the default pose was calibrated with.
+  const Quaterniond& world_q_rest_pose() const { return rest_pose_in_use_; }
+  /// Every refused or doubtful step so far (prepare(), then run() adds the setups without a trace).
+  const std::vector<CalibrationDiagnostic>& diagnostics() const { return diagnostics_; }
 
   /// Table I after run(): table()[setup index][shape] for the pattern's shapes.
   const std::vector<std::vector<std::pair<BoardShapeId, TableEntry>>>& table() const { return table_; }
@@ -339,23 +382,61 @@ class Replay {
     return true;
   }
 
+  /// After the calibration poses (a watch on the table, or being strapped on, is not on its bone).
+  Nanoseconds watches_worn_from() const {
+    Nanoseconds from{std::numeric_limits<std::int64_t>::min()};
+    for (const auto& window : {events_.alignment, events_.default_pose})
+      if (window) from = std::max(from, window->end);
+    return from;
+  }
+
+  void diagnose(std::string sensor, std::string step, std::string severity, double measured, double limit,
+                std::string message) {
+    diagnostics_.push_back(
+        {std::move(sensor), std::move(step), std::move(severity), measured, limit, std::move(message)});
+  }
+
+  /// The horizontal heading (rad about +y) of the body in the frames: the
+  /// shoulder and hip lines (right minus left), averaged, against the rest
+  /// pose's (+x: the rest pose faces the sensor).
+  static std::optional<double> heading_of(const std::vector<std::array<Vector3, 4>>& frames) {
+    Vector3 line = Vector3::Zero();
+    for (const auto& f : frames) line += (f[0] - f[1]) + (f[2] - f[3]);
+    line.y() = 0;
+    if (frames.size() < 5 || !(line.norm() > 1e-6)) return std::nullopt;
+    // The rotation about +y taking +x to `line`: x' = cos a, z' = -sin a.
+    return std::atan2(-line.z(), line.x());
+  }
+
   void calibrate() {
     skeleton_ = kinect_v2::skeleton<double>();
     std::map<std::uint32_t, ClockEstimator> replayed;
     std::map<std::uint32_t, std::pair<std::vector<Quaterniond>, std::vector<Quaterniond>>> windows;
     std::vector<std::vector<std::optional<Vector3>>> tracked;
     ClockEstimator kinect_replayed(kinect_.clock.options());
+    const Nanoseconds start = std::max(watches_worn_from(), grid_->time(first_frame_));
     // Automatic calibration: watch samples and tracked Kinect bones in the window, by common time.
     const bool automatic = !use_poses() && kinect_.presenter;
-    const Nanoseconds auto_begin = grid_->time(first_frame_);
+    const Nanoseconds auto_begin = start;
     const Nanoseconds auto_end = auto_begin + options_.auto_calibration_window;
     std::map<std::uint32_t, std::vector<std::pair<Nanoseconds, Quaterniond>>> auto_watch;
     std::map<std::size_t, std::vector<std::pair<Nanoseconds, Quaterniond>>> auto_kinect;
-    const Nanoseconds calibration_end =
-        (automatic ? auto_end
-                   : std::max(events_.alignment ? events_.alignment->end : Nanoseconds(0),
-                              events_.default_pose ? events_.default_pose->end : Nanoseconds(0))) +
-        options_.reorder_horizon + std::chrono::seconds(1);
+    // Latency: per role (0 wrist, 1 arm) the watch's samples and the Kinect bone's directions.
+    const bool estimate_latency =
+        options_.compensate_latency && !options_.kinect_latency && kinect_.presenter;
+    const Nanoseconds latency_end = start + options_.latency_window;
+    std::array<LatencyPair<double>, 2> latency_pairs;
+    // Default-pose heading: shoulder and hip positions (right, left) of the Kinect frames in the window.
+    std::vector<std::array<Vector3, 4>> heading_frames;
+    Nanoseconds calibration_end =
+        automatic ? auto_end
+                  : std::max(events_.alignment ? events_.alignment->end : Nanoseconds(0),
+                             events_.default_pose ? events_.default_pose->end : Nanoseconds(0));
+    if (estimate_latency) calibration_end = std::max(calibration_end, latency_end + options_.latency.max_lag);
+    calibration_end += options_.reorder_horizon + std::chrono::seconds(1);
+    const auto role_index = [](OrientationSource role) {
+      return role == OrientationSource::wrist_watch ? 0 : 1;
+    };
     stream([&](const io::SessionRecord& record) {
       if (const auto* w = std::get_if<io::WatchSample>(&record.data)) {
         WatchChannel& channel = watch(*record.stream);
@@ -368,28 +449,53 @@ class Replay {
           windows[channel.stream_id].second.push_back(*q);
         if (q && automatic && channel.role && t >= auto_begin && t <= auto_end)
           auto_watch[channel.stream_id].emplace_back(t, *q);
+        if (q && estimate_latency && channel.role && t >= start && t <= latency_end)
+          latency_pairs[role_index(*channel.role)].watch.emplace_back(t, *q);
       } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
         if (!kinect_.presenter || k->tracking_id != *kinect_.presenter) return true;
         const Nanoseconds ticks = from_kinect_ticks(k->relative_time_ticks);
         const PacketResult result = kinect_replayed.add(k->receive_time, ticks);
         const Nanoseconds t = kinect_.clock.to_common(result.segment, ticks, options_.clock_model);
+        const auto position = [&](std::size_t j) {
+          return Vector3(k->joints[j].position_m[0], k->joints[j].position_m[1], k->joints[j].position_m[2]);
+        };
+        const auto both_tracked = [&](std::size_t bone) {
+          return k->joints[bone].tracking_state == 2 &&
+                 k->joints[kinect_v2::parents[bone]].tracking_state == 2;
+        };
         if (automatic && t >= auto_begin && t <= auto_end)
           for (const OrientationSource role :
                {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
             const std::size_t bone = watch_bone(role);
             const auto& joint = k->joints[bone];
-            if (joint.tracking_state != 2 || k->joints[kinect_v2::parents[bone]].tracking_state != 2)
-              continue;
+            if (!both_tracked(bone)) continue;
             const auto q = safe_normalized(from_wxyz(joint.orientation_wxyz[0], joint.orientation_wxyz[1],
                                                      joint.orientation_wxyz[2], joint.orientation_wxyz[3]));
             if (q) auto_kinect[bone].emplace_back(t, *q);
           }
+        if (estimate_latency && t >= start + options_.latency.min_lag &&
+            t <= latency_end + options_.latency.max_lag)
+          for (const OrientationSource role :
+               {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
+            const std::size_t bone = watch_bone(role);
+            if (!both_tracked(bone)) continue;
+            const Vector3 d = position(bone) - position(kinect_v2::parents[bone]);
+            if (d.norm() > 1e-6) latency_pairs[role_index(role)].kinect.emplace_back(t, d.normalized());
+          }
+        if (events_.default_pose && events_.default_pose->contains(t)) {
+          using kinect_v2::JointType;
+          const std::array<std::size_t, 4> joints{
+              kinect_v2::index(JointType::ShoulderRight), kinect_v2::index(JointType::ShoulderLeft),
+              kinect_v2::index(JointType::HipRight), kinect_v2::index(JointType::HipLeft)};
+          if (std::all_of(joints.begin(), joints.end(),
+                          [&](std::size_t j) { return k->joints[j].tracking_state == 2; }))
+            heading_frames.push_back(
+                {position(joints[0]), position(joints[1]), position(joints[2]), position(joints[3])});
+        }
         if (tracked.size() >= options_.bone_length_frames) return true;
         std::vector<std::optional<Vector3>> frame(kinect_v2::joint_count);
         for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
-          if (k->joints[j].tracking_state == 2)
-            frame[j] =
-                Vector3(k->joints[j].position_m[0], k->joints[j].position_m[1], k->joints[j].position_m[2]);
+          if (k->joints[j].tracking_state == 2) frame[j] = position(j);
         tracked.push_back(std::move(frame));
       }
       if (record.stream->kind != io::SessionStreamKind::events) {
@@ -408,56 +514,175 @@ class Replay {
     bone_lengths_ = estimate_bone_lengths(skeleton_, tracked);
     apply_bone_lengths(skeleton_, bone_lengths_);
 
+    // The Kinect's delay after the watches, subtracted from every Kinect time from here on.
+    if (options_.kinect_latency) {
+      kinect_shift_ = *options_.kinect_latency;
+    } else if (estimate_latency) {
+      std::vector<LatencyPair<double>> bones;
+      for (auto& pair : latency_pairs) {
+        const auto by_time = [](const auto& x, const auto& y) { return x.first < y.first; };
+        std::sort(pair.watch.begin(), pair.watch.end(), by_time);
+        std::sort(pair.kinect.begin(), pair.kinect.end(), by_time);
+        if (!pair.watch.empty() && !pair.kinect.empty()) bones.push_back(std::move(pair));
+      }
+      latency_ = estimate_kinect_latency(bones, options_.latency);
+      if (latency_.delay)
+        kinect_shift_ = *latency_.delay;
+      else
+        diagnose("kinect", "latency", "refused", latency_.correlation, options_.latency.min_correlation,
+                 latency_.reason + "; Kinect times are not shifted");
+    }
+    for (auto& [bone, samples] : auto_kinect)
+      for (auto& sample : samples) sample.first -= kinect_shift_;
+
+    // The default pose's heading: the Kinect's, cross-checked with the event's.
+    kinect_heading_ = heading_of(heading_frames);
+    Quaterniond world_q_rest_pose = events_.world_q_rest_pose;
+    if (events_.has_world_q_rest_pose) {
+      const Vector3 x = events_.world_q_rest_pose * Vector3::UnitX();
+      event_heading_ = std::atan2(-x.z(), x.x());
+    }
+    if (events_.default_pose && use_poses()) {
+      const auto kinect_rotation = [&] {
+        return Quaterniond(Eigen::AngleAxisd(*kinect_heading_, Vector3::UnitY()));
+      };
+      if (!kinect_heading_ && !event_heading_) {
+        diagnose(
+            "kinect", "heading", "doubtful", NAN, NAN,
+            "default pose: neither the event nor the Kinect (shoulders and hips Tracked) gives a heading; "
+            "the skeleton's rest pose (facing the Kinect) is used");
+      } else if (!event_heading_) {
+        world_q_rest_pose = kinect_rotation();
+        diagnose("kinect", "heading", "doubtful", presentpostures::detail::degrees(*kinect_heading_), NAN,
+                 "default pose: the event has no world_q_rest_pose_wxyz; the Kinect's heading (" +
+                     std::to_string(presentpostures::detail::degrees(*kinect_heading_)) + " deg) is used");
+      } else if (kinect_heading_) {
+        const double difference =
+            presentpostures::detail::degrees(std::abs(std::remainder(*kinect_heading_ - *event_heading_, 2 * M_PI)));
+        if (difference > options_.max_heading_disagreement_deg) {
+          world_q_rest_pose = kinect_rotation();
+          diagnose("kinect", "heading", "doubtful", difference, options_.max_heading_disagreement_deg,
+                   "default pose: the event's heading (" + std::to_string(presentpostures::detail::degrees(*event_heading_)) +
+                       " deg) and the Kinect's (" + std::to_string(presentpostures::detail::degrees(*kinect_heading_)) +
+                       " deg) differ by " + std::to_string(difference) + " deg > limit " +
+                       std::to_string(options_.max_heading_disagreement_deg) + " deg; the Kinect's is used");
+        }
+      }
+    }
+    rest_pose_in_use_ = world_q_rest_pose;
+
     CalibrationOptionsd calibration = options_.calibration;
     if (events_.world_q_sensor_aligned) calibration.world_q_sensor_aligned = *events_.world_q_sensor_aligned;
     for (auto& channel : watches_) {
       if (!channel.role) continue;
       const std::size_t bone = watch_bone(*channel.role);
       if (!use_poses()) {
-        channel.automatic = auto_calibrate_watch(auto_watch[channel.stream_id], auto_kinect[bone]);
-        if (channel.automatic->sensor) channel.sensor = channel.automatic->sensor;
+        auto_calibrate_checked(channel, auto_watch[channel.stream_id], auto_kinect[bone]);
         continue;
       }
       const auto& [alignment, pose] = windows[channel.stream_id];
       channel.coordinate = estimate_coordinate_offset(alignment, calibration);
-      if (!channel.coordinate) continue;
-      const Quaterniond world_q_bone_default =
-          events_.world_q_rest_pose * skeleton_.bone(bone).world_q_bone_rest;
+      if (!channel.coordinate) {
+        diagnose(channel.identity, "coordinate_offset", "refused", channel.coordinate.quality.max_spread_deg,
+                 calibration.max_spread_deg, channel.coordinate.refusal);
+        continue;
+      }
+      const Quaterniond world_q_bone_default = world_q_rest_pose * skeleton_.bone(bone).world_q_bone_rest;
       channel.bone =
           estimate_bone_offset(*channel.coordinate.offset, pose, world_q_bone_default, calibration);
-      if (channel.bone) channel.sensor = CalibratedSensord(*channel.coordinate.offset, *channel.bone.offset);
+      if (channel.bone)
+        channel.sensor = CalibratedSensord(*channel.coordinate.offset, *channel.bone.offset);
+      else
+        diagnose(channel.identity, "bone_offset", "refused", channel.bone.quality.max_spread_deg,
+                 calibration.max_spread_deg, channel.bone.refusal);
     }
+    for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch})
+      if (std::none_of(watches_.begin(), watches_.end(),
+                       [&](const WatchChannel& w) { return w.role == role; }))
+        diagnose(to_string(role), "bone_assignment", "refused", NAN, NAN,
+                 std::string("no watch is assigned the role ") + to_string(role));
+  }
+
+  /// auto_calibrate_watch, then its own checks: the residual, and the two
+  /// halves of its pairs solved alone must agree (a window that holds time
+  /// off the bone gives halves that do not).
+  void auto_calibrate_checked(WatchChannel& channel, std::vector<std::pair<Nanoseconds, Quaterniond>>& watch,
+                              const std::vector<std::pair<Nanoseconds, Quaterniond>>& kinect) {
+    std::vector<Quaterniond> reference, sensor;
+    auto_calibration_pairs(watch, kinect, reference, sensor);
+    channel.automatic = auto_calibrate(reference, sensor, options_.auto_calibration);
+    auto& estimate = *channel.automatic;
+    if (!estimate.sensor) {
+      diagnose(channel.identity, "auto_calibration", "refused", static_cast<double>(reference.size()), NAN,
+               "automatic calibration: " + estimate.refusal);
+      return;
+    }
+    const double residual = presentpostures::detail::degrees(estimate.quality.residual.rms_rad);
+    if (!(residual <= options_.auto_max_residual_deg)) {
+      estimate.refusal = "residual RMS " + std::to_string(residual) + " deg > limit " +
+                         std::to_string(options_.auto_max_residual_deg) + " deg";
+      diagnose(channel.identity, "auto_calibration", "refused", residual, options_.auto_max_residual_deg,
+               "automatic calibration: " + estimate.refusal);
+      estimate.sensor.reset();
+      return;
+    }
+    const std::size_t half = reference.size() / 2;
+    const auto first = auto_calibrate(std::vector<Quaterniond>(reference.begin(), reference.begin() + half),
+                                      std::vector<Quaterniond>(sensor.begin(), sensor.begin() + half),
+                                      options_.auto_calibration);
+    const auto second = auto_calibrate(std::vector<Quaterniond>(reference.begin() + half, reference.end()),
+                                       std::vector<Quaterniond>(sensor.begin() + half, sensor.end()),
+                                       options_.auto_calibration);
+    if (first.sensor && second.sensor) {
+      const double split =
+          presentpostures::detail::degrees(angular_distance(first.sensor->world_q_earth(), second.sensor->world_q_earth()));
+      channel.automatic_split_deg = split;
+      if (split > options_.auto_max_split_deg) {
+        estimate.refusal = "the halves of the window give coordinate offsets " + std::to_string(split) +
+                           " deg apart > limit " + std::to_string(options_.auto_max_split_deg) + " deg";
+        diagnose(channel.identity, "auto_calibration", "refused", split, options_.auto_max_split_deg,
+                 "automatic calibration: " + estimate.refusal);
+        estimate.sensor.reset();
+        return;
+      }
+    } else {
+      diagnose(channel.identity, "auto_calibration", "doubtful", NAN, options_.auto_max_split_deg,
+               "automatic calibration: a half of the window alone was refused (" +
+                   (first.sensor ? second.refusal : first.refusal) + "), so the answer is not cross-checked");
+    }
+    channel.sensor = estimate.sensor;
   }
 
   /// Pairs each tracked Kinect bone sample with the watch slerped to its
-  /// time (bracketing samples at most 50 ms apart) and solves eq. 1 for both
-  /// offsets (auto_calibration.hpp).
-  AutoCalibrationEstimate<double> auto_calibrate_watch(
-      std::vector<std::pair<Nanoseconds, Quaterniond>>& watch,
-      const std::vector<std::pair<Nanoseconds, Quaterniond>>& kinect) const {
+  /// time (bracketing samples at most 50 ms apart) while the watch turns at
+  /// least auto_min_speed, at most auto_calibration_pairs evenly spaced, in time order.
+  void auto_calibration_pairs(std::vector<std::pair<Nanoseconds, Quaterniond>>& watch,
+                              const std::vector<std::pair<Nanoseconds, Quaterniond>>& kinect,
+                              std::vector<Quaterniond>& reference, std::vector<Quaterniond>& sensor) const {
     std::sort(watch.begin(), watch.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    const Nanoseconds half_baseline = std::chrono::milliseconds(250);
     std::vector<Quaterniond> world_q_bone, earth_q_sensor;
     for (const auto& [t, q] : kinect) {
+      const auto now = presentpostures::detail::orientation_at(watch, t, Nanoseconds(std::chrono::milliseconds(50)));
+      if (!now) continue;
+      const auto before =
+          presentpostures::detail::orientation_at(watch, t - half_baseline, Nanoseconds(std::chrono::milliseconds(100)));
       const auto after =
-          std::lower_bound(watch.begin(), watch.end(), t,
-                           [](const auto& sample, Nanoseconds time) { return sample.first < time; });
-      if (after == watch.end() || after == watch.begin()) continue;
-      const auto before = std::prev(after);
-      const Nanoseconds span = after->first - before->first;
-      if (span > std::chrono::milliseconds(50) || span.count() <= 0) continue;
-      const double s = static_cast<double>((t - before->first).count()) / static_cast<double>(span.count());
+          presentpostures::detail::orientation_at(watch, t + half_baseline, Nanoseconds(std::chrono::milliseconds(100)));
+      if (!before || !after) continue;
+      const double speed =
+          angular_distance(*before, *after) / (2 * 1e-9 * static_cast<double>(half_baseline.count()));
+      if (!(speed >= options_.auto_min_speed)) continue;
       world_q_bone.push_back(q);
-      earth_q_sensor.push_back(slerp(before->second, after->second, s));
+      earth_q_sensor.push_back(*now);
     }
     const std::size_t pairs =
         std::min(world_q_bone.size(), std::max<std::size_t>(1, options_.auto_calibration_pairs));
-    std::vector<Quaterniond> reference, sensor;
     for (std::size_t i = 0; i < pairs; ++i) {
       const std::size_t k = i * world_q_bone.size() / pairs;
       reference.push_back(world_q_bone[k]);
       sensor.push_back(earth_q_sensor[k]);
     }
-    return auto_calibrate(reference, sensor, options_.auto_calibration);
   }
 
   /// The channel index of a watch role in the resampler: 25 wrist, 26 arm.
@@ -540,9 +765,7 @@ class Replay {
     std::array<kinect_v2::TrackingState, kinect_v2::joint_count> states{};
     // In the calibration windows a watch lies on the table or is being strapped
     // on: the fused corrections learn only after them, whatever the calibration mode.
-    Nanoseconds watches_worn_from{std::numeric_limits<std::int64_t>::min()};
-    for (const auto& window : {events_.alignment, events_.default_pose})
-      if (window) watches_worn_from = std::max(watches_worn_from, window->end);
+    const Nanoseconds watches_worn_from = this->watches_worn_from();
 
     // As board_metrics_by_windows: a point counts once for each shape with a window [begin, end) around it.
     const auto find_shapes = [&](Nanoseconds t) {
@@ -670,7 +893,8 @@ class Replay {
         if (!kinect_.presenter || k->tracking_id != *kinect_.presenter) return true;
         const Nanoseconds ticks = from_kinect_ticks(k->relative_time_ticks);
         const PacketResult result = kinect_replayed.add(k->receive_time, ticks);
-        const Nanoseconds t = kinect_.clock.to_common(result.segment, ticks, options_.clock_model);
+        const Nanoseconds t =
+            kinect_.clock.to_common(result.segment, ticks, options_.clock_model) - kinect_shift_;
         detail::KinectPositions p;
         p.time = t;
         for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
@@ -704,6 +928,33 @@ class Replay {
       frame.q.assign(channel_count, Quaterniond(NAN, NAN, NAN, NAN));
       frame.status.assign(channel_count, FrameStatus::after_last);
       emit(frame);
+    }
+    // Setups left without a trace, or silently reduced, are said so.
+    const auto calibrated = [&](OrientationSource role) {
+      return std::any_of(watches_.begin(), watches_.end(),
+                         [&](const WatchChannel& w) { return w.role == role && w.sensor; });
+    };
+    for (std::size_t s = 0; s < setups; ++s) {
+      std::uint64_t without = 0;
+      std::string why;
+      for (const auto& [reason, count] : missing_[s]) {
+        without += count;
+        why += (why.empty() ? "" : ", ") + reason + " " + std::to_string(count);
+      }
+      const std::string name = to_string(options_.setups[s]);
+      if (frame_count_ > 0 && without >= static_cast<std::uint64_t>(frame_count_)) {
+        std::string cause;
+        if ((options_.setups[s] == Setup::KW || options_.setups[s] == Setup::KWA) &&
+            !calibrated(OrientationSource::wrist_watch))
+          cause = "; the wrist watch is not calibrated";
+        if (options_.setups[s] == Setup::KWA && !calibrated(OrientationSource::arm_watch))
+          cause += "; the arm watch is not calibrated";
+        diagnose(name, "setup", "refused", 0, NAN, "setup " + name + " has no trace (" + why + ")" + cause);
+      }
+      if (options_.setups[s] == Setup::fused && !calibrated(OrientationSource::wrist_watch) &&
+          !calibrated(OrientationSource::arm_watch))
+        diagnose(name, "setup", "doubtful", 0, NAN,
+                 "setup fused has no calibrated watch: it is the Kinect alone");
     }
     table_.assign(setups, {});
     for (std::size_t s = 0; s < setups; ++s)
@@ -755,6 +1006,11 @@ class Replay {
   std::uint64_t late_samples_ = 0;
   std::vector<std::vector<std::pair<BoardShapeId, TableEntry>>> table_;
   std::vector<std::map<std::string, std::uint64_t>> missing_;
+  LatencyEstimate<double> latency_;
+  Nanoseconds kinect_shift_{0};
+  std::optional<double> kinect_heading_, event_heading_;
+  Quaterniond rest_pose_in_use_ = Quaterniond::Identity();
+  std::vector<CalibrationDiagnostic> diagnostics_;
 };
 
 }  // namespace presentpostures::pipeline

@@ -36,6 +36,7 @@ struct SessionEvents {
   std::optional<Quaterniond> world_q_sensor_aligned;
   Quaterniond world_q_rest_pose =
       Quaterniond::Identity();                     ///< turns the skeleton's rest pose for the default pose
+  bool has_world_q_rest_pose = false;              ///< the default_pose event gave world_q_rest_pose
   std::map<std::string, OrientationSource> roles;  ///< "192.168.0.105-0" -> wrist_watch / arm_watch
   kinect_v2::Side dominant = kinect_v2::Side::right;
   std::optional<double> frame_ms;
@@ -115,6 +116,7 @@ inline void read_event(SessionEvents& events, const io::SessionEvent& event, con
       const auto q = json_wxyz(json["world_q_rest_pose_wxyz"]);
       if (!q) fail("world_q_rest_pose_wxyz is not a quaternion");
       events.world_q_rest_pose = *q;
+      events.has_world_q_rest_pose = true;
     }
   } else if (kind == "shape") {
     const auto id = shape_from_string(json.value("id", ""));

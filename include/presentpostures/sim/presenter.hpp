@@ -102,6 +102,48 @@ inline double outline_length(ShapeKind kind, double size) {
 }
 }  // namespace detail
 
+/// How a person holds a pose that should be still: a slow sway and a
+/// physiological tremor about each axis, each a sinusoid of the given peak
+/// amplitude at a per-session frequency and phase (Wobble::draw).
+struct WobbleOptions {
+  double sway_deg = 0;  ///< peak, per axis
+  double sway_min_hz = 0.2, sway_max_hz = 0.6;
+  double tremor_deg = 0;  ///< peak, per axis
+  double tremor_min_hz = 8, tremor_max_hz = 12;
+};
+
+/// A deterministic wobble: its frequencies and phases are drawn once.
+class Wobble {
+ public:
+  Wobble() = default;
+  /// 12 draws in a fixed order (per axis: sway frequency, sway phase, tremor frequency, tremor phase).
+  static Wobble draw(Random& random, const WobbleOptions& options) {
+    Wobble w;
+    w.options_ = options;
+    for (std::size_t axis = 0; axis < 3; ++axis) {
+      w.sway_hz_[axis] = random.uniform(options.sway_min_hz, options.sway_max_hz);
+      w.sway_phase_[axis] = random.uniform(0, 2 * M_PI);
+      w.tremor_hz_[axis] = random.uniform(options.tremor_min_hz, options.tremor_max_hz);
+      w.tremor_phase_[axis] = random.uniform(0, 2 * M_PI);
+    }
+    return w;
+  }
+  /// The rotation at t (seconds); identity for zero amplitudes.
+  Quaterniond at(double t) const {
+    constexpr double deg = M_PI / 180;
+    Vector3 v;
+    for (std::size_t axis = 0; axis < 3; ++axis)
+      v[static_cast<Eigen::Index>(axis)] =
+          options_.sway_deg * deg * std::sin(2 * M_PI * sway_hz_[axis] * t + sway_phase_[axis]) +
+          options_.tremor_deg * deg * std::sin(2 * M_PI * tremor_hz_[axis] * t + tremor_phase_[axis]);
+    return v.norm() > 0 ? Quaterniond(Eigen::AngleAxisd(v.norm(), v.normalized())) : Quaterniond::Identity();
+  }
+
+ private:
+  WobbleOptions options_;
+  std::array<double, 3> sway_hz_{}, sway_phase_{}, tremor_hz_{}, tremor_phase_{};
+};
+
 /// What the simulator needs of a presenter: the motion, the calibration
 /// phases, and where the board is. ScriptedPresenter traces the paper's
 /// pattern; other implementations (a recorded BVH, sim/bvh_presenter.hpp)
@@ -143,6 +185,11 @@ struct PresenterOptions {
   double height_m = 1.85;  ///< body height; bone lengths scale with it
   kinect_v2::Side dominant = kinect_v2::Side::right;
   double drawing_wobble = 0.003;  ///< m, smooth deviation of the drawn line from the pattern
+  /// The default pose is not held still: each arm bone of the dominant arm
+  /// sways (1.5 degrees peak per axis, 0.2-0.6 Hz) and trembles (0.3
+  /// degrees, 8-12 Hz), each bone with its own frequencies and phases. The
+  /// watches see it; so does the Kinect.
+  WobbleOptions default_pose_wobble{1.5, 0.2, 0.6, 0.3, 8, 12};
 };
 
 /// A deterministic presenter: the same options and seed give the same motion.
@@ -163,6 +210,9 @@ class ScriptedPresenter final : public Presenter {
     forearm_twist_phase_ = random.uniform(0, 2 * M_PI);
     default_pose_error_ = random_rotation(random, 3.0 * M_PI / 180);
     upper_default_error_ = random_rotation(random, 3.0 * M_PI / 180);
+    // Drawn after everything else, so the rest of a seed's presenter stays as it was.
+    upper_wobble_ = Wobble::draw(random, options.default_pose_wobble);
+    forearm_wobble_ = Wobble::draw(random, options.default_pose_wobble);
 
     // Standing geometry: the rest pose's dominant shoulder height above the
     // feet sets the board height so every shape is within reach.
@@ -304,8 +354,10 @@ class ScriptedPresenter final : public Presenter {
     switch (phase.kind) {
       case PhaseKind::default_pose: {
         std::vector<Quaterniond> world_q_bone = torso(board_yaw());
-        world_q_bone[elbow_index()] = world_q_bone[elbow_index()] * upper_default_error_;
-        world_q_bone[wrist_index()] = world_q_bone[wrist_index()] * default_pose_error_;
+        world_q_bone[elbow_index()] =
+            upper_wobble_.at(t) * world_q_bone[elbow_index()] * upper_default_error_;
+        world_q_bone[wrist_index()] =
+            forearm_wobble_.at(t) * world_q_bone[wrist_index()] * default_pose_error_;
         const Vector3 root(0.6 - 0.75, root_height_, placement_.world_p_board.z());
         return evaluate(root, world_q_bone);
       }
@@ -413,6 +465,7 @@ class ScriptedPresenter final : public Presenter {
   double forearm_twist_phase_ = 0;
   Quaterniond default_pose_error_ = Quaterniond::Identity();
   Quaterniond upper_default_error_ = Quaterniond::Identity();
+  Wobble upper_wobble_, forearm_wobble_;
   double floor_y_ = -1;
   double root_height_ = 0;
 };

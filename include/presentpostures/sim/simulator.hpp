@@ -7,7 +7,8 @@
 ///
 /// Sensor models (all parameters in SimulationOptions, with defaults):
 /// - Kinect: 30 Hz on its own clock (offset, skew), capture jitter, dropped
-///   frames, a constant latency plus exponential jitter to the host.
+///   frames, a per-session latency (drawn from a range) plus exponential
+///   jitter to the host.
 ///   Positions: per-joint constant bias plus white noise while Tracked.
 ///   Occlusion: a joint is Inferred while the line of sight from the sensor
 ///   passes through the torso (a vertical cylinder) or while it belongs to
@@ -49,7 +50,12 @@ struct KinectModel {
   double skew_ppm = 15;            ///< Kinect clock vs host clock
   double capture_jitter_ms = 0.5;  ///< sigma of the capture instant
   double drop_probability = 0.01;
-  double latency_ms = 45;           ///< host receive = capture + latency + exponential
+  /// Host receive = capture + latency + exponential jitter. The latency is
+  /// drawn once per session, uniformly in [latency_min_ms, latency_max_ms]
+  /// (the Kinect v2's processing plus USB and SDK delivery: tens of
+  /// milliseconds, varying with the host's load); equal bounds fix it.
+  double latency_min_ms = 30;
+  double latency_max_ms = 80;
   double latency_jitter_ms = 2;     ///< mean of the exponential part
   double position_noise_m = 0.008;  ///< white, per axis, tracked joints
   double position_bias_m = 0.012;   ///< constant per joint, per axis (sigma)
@@ -72,6 +78,10 @@ struct WatchModel {
   double burst_probability = 0.015;  ///< extra 30-150 ms
   double loss_probability = 0.03;
   double alignment_error_deg = 1.5;  ///< how well the user aligned the watch (per axis sigma)
+  /// The user holds the watches aligned by hand: each sways (0.3 degrees
+  /// peak per axis, 0.2-0.6 Hz) and trembles (0.1 degrees, 8-12 Hz) during
+  /// the alignment pose (per watch frequencies and phases).
+  WobbleOptions alignment_wobble{0.3, 0.2, 0.6, 0.1, 8, 12};
 };
 
 struct SimulationOptions {
@@ -82,6 +92,8 @@ struct SimulationOptions {
       0;  ///< 0: as long as `rounds` take; otherwise rounds are added to fill it and the session is cut there
   double frame_ms = 10;  ///< the frame time the session's settings propose for replay
   double pen_speed = 0;  ///< m/s; 0: drawn from [0.25, 0.35] by the seed
+  /// How the scripted presenter holds the default pose (PresenterOptions::default_pose_wobble).
+  WobbleOptions default_pose_wobble = PresenterOptions().default_pose_wobble;
   KinectModel kinect;
   WatchModel watch;
 };
@@ -164,6 +176,14 @@ class Simulator {
           watch_random, options.watch.alignment_error_deg * detail::degrees_to_radians);
       watches_.push_back(truth);
     }
+    // Its own fork, so drawing it leaves every other model's numbers as they were.
+    PRESENTPOSTURES_ASSERT(options.kinect.latency_min_ms <= options.kinect.latency_max_ms,
+                           "Simulator: latency_min_ms > latency_max_ms");
+    kinect_latency_ms_ =
+        Random(options.seed).fork(12).uniform(options.kinect.latency_min_ms, options.kinect.latency_max_ms);
+    Random wobble_random = Random(options.seed).fork(13);
+    for (auto& wobble : alignment_wobble_)
+      wobble = Wobble::draw(wobble_random, options.watch.alignment_wobble);
     double duration = presenter_->duration_s();
     if (options.duration_s > 0) duration = options.duration_s;
     duration_ = Nanoseconds(static_cast<std::int64_t>(duration * 1e9));
@@ -172,6 +192,8 @@ class Simulator {
   const Presenter& presenter() const { return *presenter_; }
   const std::vector<WatchTruth>& watches() const { return watches_; }
   Nanoseconds duration() const { return duration_; }
+  /// This session's Kinect latency (capture to host receive, before the jitter), ms.
+  double kinect_latency_ms() const { return kinect_latency_ms_; }
 
   /// The true earth_q_sensor of watch w at host time t (seconds).
   Quaterniond earth_q_sensor(std::size_t w, double t, const BodyPose& pose) const {
@@ -243,6 +265,7 @@ class Simulator {
     PresenterOptions p;
     p.setting = options.setting;
     p.rounds = options.rounds;
+    p.default_pose_wobble = options.default_pose_wobble;
     Random r = Random(options.seed).fork(11);
     p.height_m = r.uniform(1.79, 1.98);
     p.pen_speed = r.uniform(0.25, 0.35);
@@ -264,7 +287,7 @@ class Simulator {
     const Quaterniond worn = pose.world_q_bone[watches_[w].bone] * watches_[w].sensor_q_bone.conjugate();
     const Phase& phase = presenter_->phase_at(t);
     if (phase.kind == PhaseKind::idle && phase.begin_s == 0) return aligned;
-    if (phase.kind == PhaseKind::alignment) return aligned;
+    if (phase.kind == PhaseKind::alignment) return alignment_wobble_[w].at(t) * aligned;
     if (phase.kind == PhaseKind::put_on)
       return slerp(aligned, worn, detail::smoothstep((t - phase.begin_s) / (phase.end_s - phase.begin_s)));
     return worn;
@@ -446,7 +469,7 @@ class Simulator {
     body.relative_time_ticks = static_cast<std::int64_t>(std::llround(kinect_clock_s * 1e7)) + 12'345'678'900;
     if (random.chance(model.drop_probability)) return;
     detail::Pending p;
-    const double receive_s = t + (model.latency_ms + random.exponential(model.latency_jitter_ms)) * 1e-3;
+    const double receive_s = t + (kinect_latency_ms_ + random.exponential(model.latency_jitter_ms)) * 1e-3;
     p.receive = Nanoseconds(static_cast<std::int64_t>(std::llround(receive_s * 1e9)));
     p.sequence = sequence++;
     p.watch = -1;
@@ -541,6 +564,8 @@ class Simulator {
     log.write_event(Nanoseconds(0), json({{"event", "simulation_truth"},
                                           {"height_m", presenter.height_m()},
                                           {"kinect_skew_ppm", options_.kinect.skew_ppm},
+                                          {"kinect_latency_ms", kinect_latency_ms_},
+                                          {"watch_base_delay_ms", options_.watch.base_delay_ms},
                                           {"kinect_joint_bias_m", joint_bias},
                                           {"watches", watches}})
                                         .dump());
@@ -553,6 +578,8 @@ class Simulator {
   std::array<Quaterniond, 2> alignment_error_{Quaterniond::Identity(), Quaterniond::Identity()};
   std::array<JointTrackState, kinect_v2::joint_count> joint_state_{};
   Nanoseconds duration_{0};
+  double kinect_latency_ms_ = 0;
+  std::array<Wobble, 2> alignment_wobble_{};
 };
 
 }  // namespace presentpostures::sim
