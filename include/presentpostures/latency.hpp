@@ -27,6 +27,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <presentpostures/error.hpp>
 #include <presentpostures/quaternion.hpp>
@@ -100,6 +101,8 @@ struct LatencyPair {
   std::vector<std::pair<Nanoseconds, Quaternion<Scalar>>> watch;
   std::vector<std::pair<Nanoseconds, Eigen::Matrix<Scalar, 3, 1>>> kinect;
 };
+using LatencyPaird = LatencyPair<double>;
+using LatencyPairf = LatencyPair<float>;
 
 namespace detail {
 
@@ -258,6 +261,120 @@ LatencyEstimate<Scalar> estimate_kinect_latency(const std::vector<LatencyPair<Sc
   const double y0 = scan[best - 1], y1 = scan[best], y2 = scan[best + 1];
   const double curvature = y0 - 2 * y1 + y2;
   const double offset = curvature < 0 ? std::clamp(0.5 * (y0 - y2) / curvature, -0.5, 0.5) : 0.0;
+  estimate.delay = estimate.best_scan_lag + Nanoseconds(static_cast<std::int64_t>(std::llround(
+                                                offset * static_cast<double>(options.scan_step.count()))));
+  return estimate;
+}
+
+/// One calibrated watch on one bone: the bone direction the watch gives
+/// (world_q_bone * +y, common time) and the Kinect's, each in time order.
+template <class Scalar>
+struct DirectionPair {
+  std::vector<std::pair<Nanoseconds, Eigen::Matrix<Scalar, 3, 1>>> watch;
+  std::vector<std::pair<Nanoseconds, Eigen::Matrix<Scalar, 3, 1>>> kinect;
+};
+using DirectionPaird = DirectionPair<double>;
+using DirectionPairf = DirectionPair<float>;
+
+/// The delay from calibrated watches: the lag tau minimising the mean
+/// squared angle between the watch's bone direction at t and the Kinect's
+/// at t + tau (linear between Kinect frames), scanned, then the parabola's
+/// vertex. Sharper than the speed correlation (the cost grows with
+/// tau * |d'|, no derivative of the Kinect's noise is taken), but it needs
+/// the calibration; a constant calibration error adds to the cost without
+/// moving its minimum much. `correlation` reports the contrast instead:
+/// 1 - cost(best) / mean cost over the scan.
+template <class Scalar>
+LatencyEstimate<Scalar> estimate_kinect_latency(const std::vector<DirectionPair<Scalar>>& bones,
+                                                const LatencyOptions<Scalar>& options = {}) {
+  PRESENTPOSTURES_ASSERT(
+      options.grid.count() > 0 && options.scan_step.count() > 0 && options.min_lag <= options.max_lag,
+      "estimate_kinect_latency: grid, scan_step > 0 and min_lag <= max_lag");
+  LatencyEstimate<Scalar> estimate;
+  // Watch instants on the grid (the watch direction there), per bone.
+  std::vector<std::vector<std::pair<Nanoseconds, Eigen::Matrix<Scalar, 3, 1>>>> instants(bones.size());
+  Scalar speed_sum2 = 0;
+  std::size_t speed_count = 0;
+  for (std::size_t b = 0; b < bones.size(); ++b) {
+    const auto& bone = bones[b];
+    if (bone.watch.size() < 2) continue;
+    Eigen::Matrix<Scalar, 3, 1> previous = Eigen::Matrix<Scalar, 3, 1>::Zero();
+    bool has_previous = false;
+    for (Nanoseconds t = bone.watch.front().first; t <= bone.watch.back().first; t += options.grid) {
+      const auto d = detail::direction_at(bone.watch, t, options.max_gap);
+      if (d && has_previous) {
+        const Scalar speed = detail::direction_angle<Scalar>(previous, *d) /
+                             (static_cast<Scalar>(options.grid.count()) * Scalar(1e-9));
+        speed_sum2 += speed * speed;
+        ++speed_count;
+      }
+      has_previous = d.has_value();
+      if (d) {
+        previous = *d;
+        instants[b].emplace_back(t, *d);
+      }
+    }
+  }
+  estimate.watch_rms_speed =
+      speed_count ? std::sqrt(speed_sum2 / static_cast<Scalar>(speed_count)) : Scalar(0);
+  std::vector<double> cost;
+  std::size_t best = 0, best_pairs = 0;
+  // Only instants valid at every lag count, so every lag sees the same instants.
+  std::vector<std::vector<std::size_t>> valid(bones.size());
+  for (std::size_t b = 0; b < bones.size(); ++b)
+    for (std::size_t i = 0; i < instants[b].size(); ++i) {
+      const Nanoseconds t = instants[b][i].first;
+      bool all = true;
+      for (Nanoseconds lag = options.min_lag; lag <= options.max_lag && all;
+           lag += std::chrono::milliseconds(50))
+        all = detail::direction_at(bones[b].kinect, t + lag, options.max_gap).has_value();
+      if (all && detail::direction_at(bones[b].kinect, t + options.max_lag, options.max_gap))
+        valid[b].push_back(i);
+    }
+  for (Nanoseconds lag = options.min_lag; lag <= options.max_lag; lag += options.scan_step) {
+    double sum = 0;
+    std::size_t n = 0;
+    for (std::size_t b = 0; b < bones.size(); ++b)
+      for (const std::size_t i : valid[b]) {
+        const auto k = detail::direction_at(bones[b].kinect, instants[b][i].first + lag, options.max_gap);
+        if (!k) continue;
+        const double angle = static_cast<double>(detail::direction_angle<Scalar>(instants[b][i].second, *k));
+        sum += angle * angle;
+        ++n;
+      }
+    cost.push_back(n ? sum / static_cast<double>(n) : std::numeric_limits<double>::infinity());
+    if (cost.size() == 1 || cost.back() < cost[best]) {
+      best = cost.size() - 1;
+      best_pairs = n;
+    }
+  }
+  double mean_cost = 0;
+  for (const double c : cost) mean_cost += c;
+  mean_cost /= static_cast<double>(cost.size());
+  estimate.correlation =
+      std::isfinite(mean_cost) && mean_cost > 0 ? static_cast<Scalar>(1 - cost[best] / mean_cost) : Scalar(0);
+  estimate.pairs = best_pairs;
+  estimate.best_scan_lag = options.min_lag + static_cast<std::int64_t>(best) * options.scan_step;
+  const auto refuse = [&](LatencyRefusal why, const std::string& text) {
+    estimate.refusal = why;
+    estimate.reason = text;
+    return estimate;
+  };
+  if (best_pairs < options.min_pairs)
+    return refuse(LatencyRefusal::too_few_pairs, "Kinect latency: " + std::to_string(best_pairs) +
+                                                     " paired instants < minimum " +
+                                                     std::to_string(options.min_pairs));
+  if (!(estimate.watch_rms_speed >= options.min_rms_speed))
+    return refuse(LatencyRefusal::too_little_motion,
+                  "Kinect latency: watch RMS direction speed " + std::to_string(estimate.watch_rms_speed) +
+                      " rad/s < minimum " + std::to_string(options.min_rms_speed));
+  if (best == 0 || best + 1 == cost.size())
+    return refuse(LatencyRefusal::at_scan_edge, "Kinect latency: the best lag " +
+                                                    std::to_string(to_milliseconds(estimate.best_scan_lag)) +
+                                                    " ms is at the edge of the scanned range");
+  const double y0 = cost[best - 1], y1 = cost[best], y2 = cost[best + 1];
+  const double curvature = y0 - 2 * y1 + y2;
+  const double offset = curvature > 0 ? std::clamp(0.5 * (y0 - y2) / curvature, -0.5, 0.5) : 0.0;
   estimate.delay = estimate.best_scan_lag + Nanoseconds(static_cast<std::int64_t>(std::llround(
                                                 offset * static_cast<double>(options.scan_step.count()))));
   return estimate;

@@ -250,6 +250,8 @@ class Replay {
   /// The Kinect latency estimate (prepare()); kinect_shift() is what was subtracted from Kinect times.
   const LatencyEstimate<double>& latency() const { return latency_; }
   Nanoseconds kinect_shift() const { return kinect_shift_; }
+  /// "bone_direction" (calibrated watches), "angular_speed" (none calibrated) or "none".
+  const std::string& latency_method() const { return latency_method_; }
   /// The default pose's heading (rad about world +y): from the Kinect skeleton, and the one in use.
   std::optional<double> kinect_heading() const { return kinect_heading_; }
   std::optional<double> event_heading() const { return event_heading_; }
@@ -514,27 +516,6 @@ class Replay {
     bone_lengths_ = estimate_bone_lengths(skeleton_, tracked);
     apply_bone_lengths(skeleton_, bone_lengths_);
 
-    // The Kinect's delay after the watches, subtracted from every Kinect time from here on.
-    if (options_.kinect_latency) {
-      kinect_shift_ = *options_.kinect_latency;
-    } else if (estimate_latency) {
-      std::vector<LatencyPair<double>> bones;
-      for (auto& pair : latency_pairs) {
-        const auto by_time = [](const auto& x, const auto& y) { return x.first < y.first; };
-        std::sort(pair.watch.begin(), pair.watch.end(), by_time);
-        std::sort(pair.kinect.begin(), pair.kinect.end(), by_time);
-        if (!pair.watch.empty() && !pair.kinect.empty()) bones.push_back(std::move(pair));
-      }
-      latency_ = estimate_kinect_latency(bones, options_.latency);
-      if (latency_.delay)
-        kinect_shift_ = *latency_.delay;
-      else
-        diagnose("kinect", "latency", "refused", latency_.correlation, options_.latency.min_correlation,
-                 latency_.reason + "; Kinect times are not shifted");
-    }
-    for (auto& [bone, samples] : auto_kinect)
-      for (auto& sample : samples) sample.first -= kinect_shift_;
-
     // The default pose's heading: the Kinect's, cross-checked with the event's.
     kinect_heading_ = heading_of(heading_frames);
     Quaterniond world_q_rest_pose = events_.world_q_rest_pose;
@@ -557,13 +538,15 @@ class Replay {
                  "default pose: the event has no world_q_rest_pose_wxyz; the Kinect's heading (" +
                      std::to_string(presentpostures::detail::degrees(*kinect_heading_)) + " deg) is used");
       } else if (kinect_heading_) {
-        const double difference =
-            presentpostures::detail::degrees(std::abs(std::remainder(*kinect_heading_ - *event_heading_, 2 * M_PI)));
+        const double difference = presentpostures::detail::degrees(
+            std::abs(std::remainder(*kinect_heading_ - *event_heading_, 2 * M_PI)));
         if (difference > options_.max_heading_disagreement_deg) {
           world_q_rest_pose = kinect_rotation();
           diagnose("kinect", "heading", "doubtful", difference, options_.max_heading_disagreement_deg,
-                   "default pose: the event's heading (" + std::to_string(presentpostures::detail::degrees(*event_heading_)) +
-                       " deg) and the Kinect's (" + std::to_string(presentpostures::detail::degrees(*kinect_heading_)) +
+                   "default pose: the event's heading (" +
+                       std::to_string(presentpostures::detail::degrees(*event_heading_)) +
+                       " deg) and the Kinect's (" +
+                       std::to_string(presentpostures::detail::degrees(*kinect_heading_)) +
                        " deg) differ by " + std::to_string(difference) + " deg > limit " +
                        std::to_string(options_.max_heading_disagreement_deg) + " deg; the Kinect's is used");
         }
@@ -571,6 +554,7 @@ class Replay {
     }
     rest_pose_in_use_ = world_q_rest_pose;
 
+    const std::size_t diagnostics_before_auto = diagnostics_.size();
     CalibrationOptionsd calibration = options_.calibration;
     if (events_.world_q_sensor_aligned) calibration.world_q_sensor_aligned = *events_.world_q_sensor_aligned;
     for (auto& channel : watches_) {
@@ -595,6 +579,55 @@ class Replay {
       else
         diagnose(channel.identity, "bone_offset", "refused", channel.bone.quality.max_spread_deg,
                  calibration.max_spread_deg, channel.bone.refusal);
+    }
+    // The Kinect's delay after the watches (latency.hpp), subtracted from every
+    // Kinect time from here on: from the calibrated watches' bone directions,
+    // else from the angular speeds alone. Automatic calibration is solved
+    // again with the shifted Kinect times.
+    if (options_.kinect_latency) {
+      kinect_shift_ = *options_.kinect_latency;
+    } else if (estimate_latency) {
+      const auto by_time = [](const auto& x, const auto& y) { return x.first < y.first; };
+      std::vector<LatencyPair<double>> speed_bones;
+      std::vector<DirectionPair<double>> direction_bones;
+      for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
+        auto& pair = latency_pairs[static_cast<std::size_t>(role_index(role))];
+        std::sort(pair.watch.begin(), pair.watch.end(), by_time);
+        std::sort(pair.kinect.begin(), pair.kinect.end(), by_time);
+        if (pair.watch.empty() || pair.kinect.empty()) continue;
+        const auto channel = std::find_if(watches_.begin(), watches_.end(),
+                                          [&](const WatchChannel& w) { return w.role == role && w.sensor; });
+        if (channel != watches_.end()) {
+          DirectionPair<double> directions;
+          directions.kinect = pair.kinect;
+          for (const auto& [t, q] : pair.watch)
+            directions.watch.emplace_back(t, channel->sensor->world_q_bone(q) * Vector3::UnitY());
+          direction_bones.push_back(std::move(directions));
+        }
+        speed_bones.push_back(std::move(pair));
+      }
+      latency_method_ = direction_bones.empty() ? "angular_speed" : "bone_direction";
+      latency_ = direction_bones.empty() ? estimate_kinect_latency(speed_bones, options_.latency)
+                                         : estimate_kinect_latency(direction_bones, options_.latency);
+      if (latency_.delay)
+        kinect_shift_ = *latency_.delay;
+      else
+        diagnose("kinect", "latency", "refused", static_cast<double>(latency_.pairs),
+                 static_cast<double>(options_.latency.min_pairs),
+                 latency_.reason + "; Kinect times are not shifted");
+    }
+    if (kinect_shift_.count() != 0 && !use_poses()) {
+      for (auto& [bone, samples] : auto_kinect)
+        for (auto& sample : samples) sample.first -= kinect_shift_;
+      diagnostics_.resize(diagnostics_before_auto);
+      for (auto& channel : watches_) {
+        if (!channel.role) continue;
+        channel.sensor.reset();
+        channel.automatic.reset();
+        channel.automatic_split_deg.reset();
+        auto_calibrate_checked(channel, auto_watch[channel.stream_id],
+                               auto_kinect[watch_bone(*channel.role)]);
+      }
     }
     for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch})
       if (std::none_of(watches_.begin(), watches_.end(),
@@ -634,8 +667,8 @@ class Replay {
                                        std::vector<Quaterniond>(sensor.begin() + half, sensor.end()),
                                        options_.auto_calibration);
     if (first.sensor && second.sensor) {
-      const double split =
-          presentpostures::detail::degrees(angular_distance(first.sensor->world_q_earth(), second.sensor->world_q_earth()));
+      const double split = presentpostures::detail::degrees(
+          angular_distance(first.sensor->world_q_earth(), second.sensor->world_q_earth()));
       channel.automatic_split_deg = split;
       if (split > options_.auto_max_split_deg) {
         estimate.refusal = "the halves of the window give coordinate offsets " + std::to_string(split) +
@@ -663,12 +696,13 @@ class Replay {
     const Nanoseconds half_baseline = std::chrono::milliseconds(250);
     std::vector<Quaterniond> world_q_bone, earth_q_sensor;
     for (const auto& [t, q] : kinect) {
-      const auto now = presentpostures::detail::orientation_at(watch, t, Nanoseconds(std::chrono::milliseconds(50)));
+      const auto now =
+          presentpostures::detail::orientation_at(watch, t, Nanoseconds(std::chrono::milliseconds(50)));
       if (!now) continue;
-      const auto before =
-          presentpostures::detail::orientation_at(watch, t - half_baseline, Nanoseconds(std::chrono::milliseconds(100)));
-      const auto after =
-          presentpostures::detail::orientation_at(watch, t + half_baseline, Nanoseconds(std::chrono::milliseconds(100)));
+      const auto before = presentpostures::detail::orientation_at(
+          watch, t - half_baseline, Nanoseconds(std::chrono::milliseconds(100)));
+      const auto after = presentpostures::detail::orientation_at(watch, t + half_baseline,
+                                                                 Nanoseconds(std::chrono::milliseconds(100)));
       if (!before || !after) continue;
       const double speed =
           angular_distance(*before, *after) / (2 * 1e-9 * static_cast<double>(half_baseline.count()));
@@ -1008,6 +1042,7 @@ class Replay {
   std::vector<std::map<std::string, std::uint64_t>> missing_;
   LatencyEstimate<double> latency_;
   Nanoseconds kinect_shift_{0};
+  std::string latency_method_ = "none";
   std::optional<double> kinect_heading_, event_heading_;
   Quaterniond rest_pose_in_use_ = Quaterniond::Identity();
   std::vector<CalibrationDiagnostic> diagnostics_;

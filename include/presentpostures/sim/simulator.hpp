@@ -94,6 +94,9 @@ struct SimulationOptions {
   double pen_speed = 0;  ///< m/s; 0: drawn from [0.25, 0.35] by the seed
   /// How the scripted presenter holds the default pose (PresenterOptions::default_pose_wobble).
   WobbleOptions default_pose_wobble = PresenterOptions().default_pose_wobble;
+  /// false: the log has no alignment_pose and default_pose events (the poses
+  /// are still performed), as a session calibrated from motion only would.
+  bool mark_calibration_poses = true;
   KinectModel kinect;
   WatchModel watch;
 };
@@ -525,7 +528,7 @@ class Simulator {
     for (const Phase& phase : presenter.phases()) {
       const auto at = Nanoseconds(static_cast<std::int64_t>(phase.begin_s * 1e9));
       // The operator marks a window inside the pose, away from its blends.
-      if (phase.kind == PhaseKind::alignment)
+      if (phase.kind == PhaseKind::alignment && options_.mark_calibration_poses)
         log.write_event(
             at, json({{"event", "alignment_pose"},
                       {"begin_s", phase.begin_s + 0.8},
@@ -533,7 +536,7 @@ class Simulator {
                       {"world_q_sensor_aligned_wxyz",
                        detail::wxyz(presenter.board().world_q_board * paper_alignment_pose<double>())}})
                     .dump());
-      if (phase.kind == PhaseKind::default_pose)
+      if (phase.kind == PhaseKind::default_pose && options_.mark_calibration_poses)
         log.write_event(at, json({{"event", "default_pose"},
                                   {"begin_s", phase.begin_s + 0.9},
                                   {"end_s", phase.end_s - 0.2},
