@@ -87,6 +87,9 @@ if(TARGET presentpostures::metrics)
   find_package(nlohmann_json 3 REQUIRED)
   presentpostures_add_test(test_replay test_replay.cpp SLOW LIBS presentpostures::metrics nlohmann_json::nlohmann_json
                            SHARDS fusion auto_calibration setting2 table1)
+  # Issue 20: latency, automatic calibration's checks, diagnostics (simulate and replay end to end).
+  presentpostures_add_test(test_calibration_fusion test_calibration_fusion.cpp SLOW LIBS presentpostures::metrics
+                           nlohmann_json::nlohmann_json)
 endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   add_subdirectory(cli)

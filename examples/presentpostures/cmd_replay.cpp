@@ -556,6 +556,22 @@ void run(const ReplayCommandOptions& options) {
       table[to_string(setups[s])] = entry;
     }
     report["table1"] = table;
+    // Every shape the board lists (the paper's four, or the board event's own), by shape id.
+    nlohmann::json all_shapes = nlohmann::json::object();
+    for (std::size_t s = 0; s < setups.size(); ++s) {
+      nlohmann::json entry = nlohmann::json::object();
+      for (const auto& [shape, value] : replay.table()[s]) {
+        nlohmann::json e = {{"trace_points", value.trace_points}};
+        if (value.metrics)
+          e.update({{"fit_mean_cm", 100 * value.metrics->shape_fit.mean},
+                    {"fit_p95_cm", 100 * value.metrics->shape_fit.p95},
+                    {"coverage_mean_cm", 100 * value.metrics->shape_coverage.mean},
+                    {"coverage_std_cm", 100 * value.metrics->shape_coverage.std_dev}});
+        entry[to_string(shape)] = e;
+      }
+      all_shapes[to_string(setups[s])] = entry;
+    }
+    report["table1_shapes"] = all_shapes;
     report["table1_std_kind"] = distance_std_kind;
 
     std::vector<std::vector<Eigen::Vector2d>> pattern;

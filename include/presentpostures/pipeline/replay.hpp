@@ -78,6 +78,19 @@ inline AutoCalibrationOptionsd kinect_auto_calibration_options() {
   return options;
 }
 
+/// The pose windows' limit in a replay: 5 degrees (largest sample from the
+/// window mean). Chosen from measured windows of 1.9 s (the default pose
+/// window): every window of real motion in tests/data (KERAAL Vicon
+/// forearms and arms 21-180, CMU 79_32 arms 5.9-133, an Android phone
+/// drawing 5.1-47 degrees) lies above it; a simulated presenter's sway and
+/// tremor (1.5 + 0.3 degrees peak per axis) with 0.3 degrees of sensor
+/// noise gives 1.5-3.5 below it (docs/calibration-fusion.md).
+inline CalibrationOptionsd replay_calibration_options() {
+  CalibrationOptionsd options;
+  options.max_spread_deg = 5;
+  return options;
+}
+
 /// Options with their defaults.
 struct ReplayOptions {
   std::vector<Setup> setups{Setup::K, Setup::KW, Setup::KWA};
@@ -92,7 +105,7 @@ struct ReplayOptions {
   /// Samples are held this long (common time) to be put in order.
   Nanoseconds reorder_horizon = std::chrono::milliseconds(500);
   std::size_t bone_length_frames = 3000;  ///< tracked presenter frames used for bone lengths
-  CalibrationOptionsd calibration;
+  CalibrationOptionsd calibration = replay_calibration_options();
   CalibrationMode calibration_mode = CalibrationMode::poses_if_present;
   /// Automatic calibration pairs each watch with the presenter's Kinect bone
   /// (both joints Tracked) in this first part of the session...
@@ -224,6 +237,9 @@ class Replay {
   /// Passes 1 and 2 (scan, calibrate). Throws InputError for a malformed log.
   void prepare() {
     scan();
+    for (const auto& problem : events_.problems) diagnose("board", "event", "refused", NAN, NAN, problem);
+    if (!events_.board && (events_.pattern || !events_.shape_windows.empty()))
+      diagnose("board", "event", "refused", NAN, NAN, "no board event: no Table I");
     calibrate();
     prepared_ = true;
   }
@@ -780,12 +796,18 @@ class Replay {
         const auto truth = std::make_shared<const NearestNeighbourIndex<double, 2>>(shape.board_points);
         for (auto& accumulators : table_accumulators) accumulators.emplace_back(truth);
       }
+      std::map<BoardShapeId, std::size_t> unlisted;
       for (const auto& w : events_.shape_windows) {
         const auto it =
             std::find_if(shapes.begin(), shapes.end(), [&](const auto& s) { return s.id == w.shape; });
-        PRESENTPOSTURES_ASSERT(it != shapes.end(), "Replay: shape window not in the pattern");
+        if (it == shapes.end()) ++unlisted[w.shape];
+        // An index past the shapes marks a window of a shape the board does not list.
         window_shape.push_back(static_cast<std::size_t>(it - shapes.begin()));
       }
+      for (const auto& [shape, count] : unlisted)
+        diagnose("board", "shape", "refused", static_cast<double>(count), NAN,
+                 std::to_string(count) + " shape windows of '" + to_string(shape) +
+                     "', a shape the board event does not list, are left out of Table I");
       in_shape.resize(shapes.size());
     }
     missing_.assign(setups, {});
@@ -807,6 +829,7 @@ class Replay {
       std::fill(in_shape.begin(), in_shape.end(), false);
       for (std::size_t w = 0; w < events_.shape_windows.size(); ++w)
         if (t >= events_.shape_windows[w].begin && t < events_.shape_windows[w].end) {
+          if (window_shape[w] >= in_shape.size()) continue;
           in_shape[window_shape[w]] = true;
           any = true;
         }

@@ -4,6 +4,7 @@
 /// (docs/session-log.md): board, pattern and shape windows, calibration
 /// windows, bone assignment, frame period, simulation truth.
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <map>
@@ -41,6 +42,7 @@ struct SessionEvents {
   kinect_v2::Side dominant = kinect_v2::Side::right;
   std::optional<double> frame_ms;
   std::optional<nlohmann::json> simulation_truth;
+  std::vector<std::string> problems;  ///< events (or parts) that could not be used, and why
   std::size_t count = 0;
 };
 
@@ -62,6 +64,49 @@ inline std::optional<BoardShapeId> shape_from_string(const std::string& text) {
   for (std::size_t i = 0; i < board_shape_count; ++i)
     if (text == to_string(static_cast<BoardShapeId>(i))) return static_cast<BoardShapeId>(i);
   return std::nullopt;
+}
+
+/// The board event's `shapes` list: rectangles and circles of any size and
+/// place, each with one of the four shape ids (the shape events name them).
+/// Entries that cannot be used go to `problems` and are left out.
+inline std::optional<BoardPattern<double>> board_pattern_from_json(const nlohmann::json& shapes,
+                                                                   std::vector<std::string>& problems) {
+  BoardPattern<double> pattern;
+  for (const auto& entry : shapes) {
+    const std::string id_text = entry.is_object() ? entry.value("id", "") : "";
+    const auto id = shape_from_string(id_text);
+    const std::string kind = entry.is_object() ? entry.value("kind", "") : "";
+    const auto& size = entry.is_object() ? entry.value("size_m", nlohmann::json()) : nlohmann::json();
+    const auto& centre = entry.is_object() ? entry.value("board_centre", nlohmann::json()) : nlohmann::json();
+    const bool centre_ok = centre.is_array() && centre.size() == 2 && centre[0].is_number() &&
+                           centre[1].is_number() && std::isfinite(centre[0].get<double>()) &&
+                           std::isfinite(centre[1].get<double>());
+    const bool size_ok = size.is_number() && std::isfinite(size.get<double>()) && size.get<double>() > 0 &&
+                         size.get<double>() <= 100;
+    if (!id || (kind != "rectangle" && kind != "circle") || !size_ok || !centre_ok) {
+      problems.push_back("board: shape '" + id_text +
+                         "' left out: needs an id of the four shape ids, kind rectangle or circle, size_m in "
+                         "(0, 100] and board_centre [x, y]");
+      continue;
+    }
+    if (std::any_of(pattern.shapes.begin(), pattern.shapes.end(),
+                    [&](const auto& s) { return s.id == *id; })) {
+      problems.push_back("board: shape '" + id_text + "' listed twice; the second is left out");
+      continue;
+    }
+    BoardShape<double> shape{*id,
+                             kind == "circle" ? ShapeKind::circle : ShapeKind::rectangle,
+                             size.get<double>(),
+                             Point2<double>(centre[0].get<double>(), centre[1].get<double>()),
+                             {}};
+    // 1 mm spacing as the paper pattern, at most 100000 points per outline.
+    const double spacing = std::max(0.001, 4 * shape.size / 100000);
+    shape.board_points = shape_outline(shape.kind, shape.size, spacing);
+    for (auto& point : shape.board_points) point += shape.board_centre;
+    pattern.shapes.push_back(std::move(shape));
+  }
+  if (pattern.shapes.empty()) return std::nullopt;
+  return pattern;
 }
 
 /// Interprets one event; unknown events are counted and kept out of the way.
@@ -94,7 +139,13 @@ inline void read_event(SessionEvents& events, const io::SessionEvent& event, con
     placement.world_q_board = *q;
     placement.world_p_board = Eigen::Vector3d(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
     events.board = placement;
-    if (json.value("pattern", "") == "paper") events.pattern = paper_board_pattern<double>(0.001);
+    events.pattern.reset();
+    if (json.contains("shapes") && json["shapes"].is_array() && !json["shapes"].empty())
+      events.pattern = board_pattern_from_json(json["shapes"], events.problems);
+    else if (json.value("pattern", "") == "paper")
+      events.pattern = paper_board_pattern<double>(0.001);
+    else
+      events.problems.push_back("board: no 'shapes' list and no \"pattern\": \"paper\": no Table I");
   } else if (kind == "bone_assignment") {
     events.dominant =
         json.value("dominant", "right") == "left" ? kinect_v2::Side::left : kinect_v2::Side::right;
