@@ -12,6 +12,7 @@ add_executable(presentpostures_cli
   presentpostures/cmd_kinect.cpp
   presentpostures/cmd_listen.cpp
   presentpostures/cmd_calibrate.cpp
+  presentpostures/cmd_evaluate.cpp
   presentpostures/cmd_metrics.cpp
   presentpostures/cmd_resample.cpp
   presentpostures/cmd_pattern.cpp

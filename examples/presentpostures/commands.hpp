@@ -9,6 +9,7 @@
 namespace presentpostures::cli {
 
 void register_calibrate(CLI::App& app);
+void register_evaluate(CLI::App& app);
 void register_info(CLI::App& app);
 void register_kinect(CLI::App& app);
 void register_listen(CLI::App& app);

@@ -11,6 +11,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
 
   presentpostures::cli::register_calibrate(app);
+  presentpostures::cli::register_evaluate(app);
   presentpostures::cli::register_info(app);
   presentpostures::cli::register_kinect(app);
   presentpostures::cli::register_listen(app);
