@@ -284,6 +284,7 @@ TEST_CASE("the presenter: the first body tracked long enough, nearest first, kep
   std::vector<std::pair<Nanoseconds, std::optional<std::uint64_t>>> presenter;
   scenario.run(live, std::chrono::seconds(8), [&](Nanoseconds now) {
     if (now == milliseconds(3000)) live.set_presenter(std::uint64_t{2});
+    if (now == milliseconds(4500)) live.set_presenter(std::nullopt);  // back to the rule
     live.advance(now);  // bodies that leave are forgotten even when nothing else arrives
     presenter.emplace_back(now, live.presenter());
     drain(live);
@@ -294,7 +295,8 @@ TEST_CASE("the presenter: the first body tracked long enough, nearest first, kep
   CHECK(at(2900) == std::uint64_t{1});  // body 2 is nearer but the presenter is kept
   CHECK(at(3000) == std::uint64_t{2});  // switched by the call
   CHECK(at(3900) == std::uint64_t{2});
-  // Body 2 leaves at 4 s (last received 4.04 s): lost after body_timeout, the rule picks body 1.
+  CHECK(at(4600) == std::uint64_t{2});  // unpinned, out of view for 0.56 s: kept until body_timeout
+  // Body 2 left at 4 s (last received 4.04 s): lost after body_timeout, the rule picks body 1.
   CHECK(at(5100) == std::uint64_t{1});
   // Body 1 leaves at 6 s: nobody.
   CHECK_FALSE(at(7500).has_value());

@@ -94,6 +94,11 @@ struct LiveOptions {
   /// jitter (8 ms + 7 ms exponential in the simulator, bursts of 30-150 ms
   /// being held) and the Kinect's 33 ms frame period.
   Nanoseconds max_latency = std::chrono::milliseconds(100);
+  /// A frame never leaves before the newest receive time reaches t_k +
+  /// min_latency, even when every channel has it: room for reordered
+  /// packets (a sample older than the last frame out is late). Default 0:
+  /// as soon as possible. Replay uses its reorder horizon.
+  Nanoseconds min_latency{0};
   /// A channel whose last sample is at most this far before t_k is held;
   /// beyond it is missing.
   Nanoseconds max_hold = std::chrono::milliseconds(200);
@@ -533,8 +538,8 @@ class LivePipeline {
 
   // --- presenter -----------------------------------------------------------
 
-  /// Pins the presenter to `tracking_id` (it need not be in view yet);
-  /// nullopt returns to the rule. A pinned body that is lost unpins.
+  /// Pins the presenter to `tracking_id` (it need not be in view yet, and
+  /// stays the presenter while out of view); nullopt returns to the rule.
   void set_presenter(std::optional<std::uint64_t> tracking_id) {
     pinned_ = tracking_id;
     if (tracking_id) change_presenter(tracking_id);
@@ -748,8 +753,7 @@ class LivePipeline {
     for (auto it = bodies_.begin(); it != bodies_.end();) {
       if (now - it->last_receive > options_.body_timeout) {
         ++counters_.forgotten_bodies;
-        if (pinned_ == it->tracking_id) pinned_.reset();
-        if (presenter_ == it->tracking_id) change_presenter(std::nullopt);
+        if (presenter_ == it->tracking_id && !pinned_) change_presenter(std::nullopt);
         it = bodies_.erase(it);
       } else {
         ++it;
@@ -960,7 +964,8 @@ class LivePipeline {
     for (;;) {
       const Nanoseconds t = grid_.time(*next_frame_);
       const bool due = t <= due_until;
-      const bool ready = determined(t);
+      const bool ready =
+          determined(t) && (options_.min_latency.count() <= 0 || t <= newest_receive_ - options_.min_latency);
       if (!due && !ready) return;
       // Windows that ended before this frame are decided before it leaves.
       for (std::size_t s = 0; s < windows_.size(); ++s)
