@@ -90,6 +90,9 @@ if(TARGET presentpostures::metrics)
   # Issue 20: latency, automatic calibration's checks, diagnostics (simulate and replay end to end).
   presentpostures_add_test(test_calibration_fusion test_calibration_fusion.cpp SLOW LIBS presentpostures::metrics
                            nlohmann_json::nlohmann_json)
+  # The online pipeline: deadlines, presenter, calibration states, memory, loopback pacing.
+  presentpostures_add_test(test_live test_live.cpp SLOW
+                           LIBS presentpostures::metrics nlohmann_json::nlohmann_json Threads::Threads)
 endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   add_subdirectory(cli)
