@@ -140,7 +140,7 @@ TEST_CASE("replay: Kinect latencies of 30-80 ms are recovered within 5 ms", "[re
     sim::SimulationOptions options;
     options.seed = 42 + static_cast<std::uint64_t>(latency);
     options.setting = setting;
-    options.rounds = 2;
+    options.rounds = setting == 1 ? 2 : 5;  // setting 2: the Kinect tracks the arm in 13-16% of the frames
     options.kinect.latency_min_ms = options.kinect.latency_max_ms = latency;
     const std::string path = temp_path("latency.xdf");
     simulate(options, path);
@@ -184,7 +184,8 @@ TEST_CASE("replay: with the latency compensated the wrist error is close to the 
                   << 100 * compensated[s] << " cm at 75 ms compensated, " << 100 * uncompensated[s]
                   << " cm uncompensated");
     CHECK(compensated[s] <= 1.1 * none[s] + 0.002);
-    CHECK(uncompensated[s] > compensated[s]);
+    // K and K W take the Kinect's arm; K W A only its shoulder, which hardly moves.
+    if (s < 2) CHECK(uncompensated[s] > compensated[s] + 0.003);
   }
 }
 

@@ -52,8 +52,9 @@ struct LatencyOptions {
   Nanoseconds scan_step = std::chrono::milliseconds(1);
   /// Samples further apart than this are a gap: no speed across it.
   Nanoseconds max_gap = std::chrono::milliseconds(100);
-  /// Refuse with fewer paired instants than this (default: 10 s at 10 ms).
-  std::size_t min_pairs = 1000;
+  /// Refuse with fewer paired instants than this (default: 5 s at 10 ms;
+  /// in setting 2 the Kinect tracks the drawing arm in 13-16% of the frames).
+  std::size_t min_pairs = 500;
   /// Refuse when the best correlation is below this.
   Scalar min_correlation = Scalar(0.3);
   /// Refuse when the watch's RMS angular speed is below this (rad/s): no motion to align.
@@ -317,44 +318,69 @@ LatencyEstimate<Scalar> estimate_kinect_latency(const std::vector<DirectionPair<
   }
   estimate.watch_rms_speed =
       speed_count ? std::sqrt(speed_sum2 / static_cast<Scalar>(speed_count)) : Scalar(0);
-  std::vector<double> cost;
-  std::size_t best = 0, best_pairs = 0;
-  // Only instants valid at every lag count, so every lag sees the same instants.
-  std::vector<std::vector<std::size_t>> valid(bones.size());
-  for (std::size_t b = 0; b < bones.size(); ++b)
-    for (std::size_t i = 0; i < instants[b].size(); ++i) {
-      const Nanoseconds t = instants[b][i].first;
-      bool all = true;
-      for (Nanoseconds lag = options.min_lag; lag <= options.max_lag && all;
-           lag += std::chrono::milliseconds(50))
-        all = detail::direction_at(bones[b].kinect, t + lag, options.max_gap).has_value();
-      if (all && detail::direction_at(bones[b].kinect, t + options.max_lag, options.max_gap))
-        valid[b].push_back(i);
-    }
-  for (Nanoseconds lag = options.min_lag; lag <= options.max_lag; lag += options.scan_step) {
+  // The cost at `lag` over the instants of `use` (all, or those valid at every lag of a range).
+  const auto cost_at = [&](Nanoseconds lag, const std::vector<std::vector<std::size_t>>* use,
+                           std::size_t& n) {
     double sum = 0;
-    std::size_t n = 0;
-    for (std::size_t b = 0; b < bones.size(); ++b)
-      for (const std::size_t i : valid[b]) {
+    n = 0;
+    for (std::size_t b = 0; b < bones.size(); ++b) {
+      const std::size_t count = use ? (*use)[b].size() : instants[b].size();
+      for (std::size_t j = 0; j < count; ++j) {
+        const std::size_t i = use ? (*use)[b][j] : j;
         const auto k = detail::direction_at(bones[b].kinect, instants[b][i].first + lag, options.max_gap);
         if (!k) continue;
         const double angle = static_cast<double>(detail::direction_angle<Scalar>(instants[b][i].second, *k));
         sum += angle * angle;
         ++n;
       }
-    cost.push_back(n ? sum / static_cast<double>(n) : std::numeric_limits<double>::infinity());
-    if (cost.size() == 1 || cost.back() < cost[best]) {
-      best = cost.size() - 1;
+    }
+    return n ? sum / static_cast<double>(n) : std::numeric_limits<double>::infinity();
+  };
+  // Stage 1: the whole range, each lag over the instants it can pair (where
+  // the Kinect tracks the bone in short runs, few instants pair at every lag).
+  std::vector<double> cost;
+  std::size_t best = 0, n = 0;
+  for (Nanoseconds lag = options.min_lag; lag <= options.max_lag; lag += options.scan_step) {
+    cost.push_back(cost_at(lag, nullptr, n));
+    if (cost.back() < cost[best]) best = cost.size() - 1;
+  }
+  double mean_cost = 0;
+  std::size_t finite = 0;
+  for (const double c : cost)
+    if (std::isfinite(c)) {
+      mean_cost += c;
+      ++finite;
+    }
+  mean_cost = finite ? mean_cost / static_cast<double>(finite) : 0;
+  const Nanoseconds coarse = options.min_lag + static_cast<std::int64_t>(best) * options.scan_step;
+  // Stage 2: +-refine_span around it, over the instants valid at every lag there,
+  // so that the parabola sees one cost function, not instants entering and leaving.
+  const Nanoseconds span = std::chrono::milliseconds(30);
+  const Nanoseconds from = std::max(options.min_lag, coarse - span),
+                    to = std::min(options.max_lag, coarse + span);
+  std::vector<std::vector<std::size_t>> valid(bones.size());
+  for (std::size_t b = 0; b < bones.size(); ++b)
+    for (std::size_t i = 0; i < instants[b].size(); ++i) {
+      bool all = true;
+      for (Nanoseconds lag = from; lag <= to && all; lag += std::chrono::milliseconds(10))
+        all = detail::direction_at(bones[b].kinect, instants[b][i].first + lag, options.max_gap).has_value();
+      if (all && detail::direction_at(bones[b].kinect, instants[b][i].first + to, options.max_gap))
+        valid[b].push_back(i);
+    }
+  std::vector<double> fine;
+  std::size_t fine_best = 0, best_pairs = 0;
+  for (Nanoseconds lag = from; lag <= to; lag += options.scan_step) {
+    fine.push_back(cost_at(lag, &valid, n));
+    if (fine.size() == 1 || fine.back() < fine[fine_best]) {
+      fine_best = fine.size() - 1;
       best_pairs = n;
     }
   }
-  double mean_cost = 0;
-  for (const double c : cost) mean_cost += c;
-  mean_cost /= static_cast<double>(cost.size());
-  estimate.correlation =
-      std::isfinite(mean_cost) && mean_cost > 0 ? static_cast<Scalar>(1 - cost[best] / mean_cost) : Scalar(0);
+  estimate.correlation = mean_cost > 0 && std::isfinite(fine[fine_best])
+                             ? static_cast<Scalar>(1 - fine[fine_best] / mean_cost)
+                             : Scalar(0);
   estimate.pairs = best_pairs;
-  estimate.best_scan_lag = options.min_lag + static_cast<std::int64_t>(best) * options.scan_step;
+  estimate.best_scan_lag = from + static_cast<std::int64_t>(fine_best) * options.scan_step;
   const auto refuse = [&](LatencyRefusal why, const std::string& text) {
     estimate.refusal = why;
     estimate.reason = text;
@@ -368,11 +394,11 @@ LatencyEstimate<Scalar> estimate_kinect_latency(const std::vector<DirectionPair<
     return refuse(LatencyRefusal::too_little_motion,
                   "Kinect latency: watch RMS direction speed " + std::to_string(estimate.watch_rms_speed) +
                       " rad/s < minimum " + std::to_string(options.min_rms_speed));
-  if (best == 0 || best + 1 == cost.size())
+  if (best == 0 || best + 1 == cost.size() || fine_best == 0 || fine_best + 1 == fine.size())
     return refuse(LatencyRefusal::at_scan_edge, "Kinect latency: the best lag " +
                                                     std::to_string(to_milliseconds(estimate.best_scan_lag)) +
                                                     " ms is at the edge of the scanned range");
-  const double y0 = cost[best - 1], y1 = cost[best], y2 = cost[best + 1];
+  const double y0 = fine[fine_best - 1], y1 = fine[fine_best], y2 = fine[fine_best + 1];
   const double curvature = y0 - 2 * y1 + y2;
   const double offset = curvature > 0 ? std::clamp(0.5 * (y0 - y2) / curvature, -0.5, 0.5) : 0.0;
   estimate.delay = estimate.best_scan_lag + Nanoseconds(static_cast<std::int64_t>(std::llround(

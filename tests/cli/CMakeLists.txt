@@ -76,6 +76,20 @@ presentpostures_add_cli_test(cli_simulate_bad_setting "simulate|--seed|1|--setti
   EXPECT_RC=2 "EXPECT_STDERR=--setting")
 presentpostures_add_cli_test(cli_simulate_short "simulate|--seed|3|--duration-s|5|-o|${CMAKE_CURRENT_BINARY_DIR}/short.xdf|--truth|${CMAKE_CURRENT_BINARY_DIR}/short.csv")
 
+# Issue 20: a presenter whose default pose sways 8 degrees: the bone offsets are refused and said
+# so on stderr (sensor, step, spread, limit); --strict exits 1 because K W has no trace; a raised
+# --max-pose-spread-deg calibrates and exits 0.
+presentpostures_add_cli_test(cli_simulate_wobbly
+  "simulate|--seed|48|--duration-s|25|--pose-sway-deg|8|-o|${CMAKE_CURRENT_BINARY_DIR}/wobbly.xdf|--truth|${CMAKE_CURRENT_BINARY_DIR}/wobbly.csv")
+set_tests_properties(cli_simulate_wobbly PROPERTIES FIXTURES_SETUP cli_wobbly)
+presentpostures_add_cli_test(cli_replay_strict
+  "replay|${CMAKE_CURRENT_BINARY_DIR}/wobbly.xdf|--setup|KW|--strict|--out|${CMAKE_CURRENT_BINARY_DIR}/wobbly_replay"
+  EXPECT_RC=1 "EXPECT_STDERR=refused: 192.168.0.105-0 bone_offset: .*limit 5.*setup KW has no trace")
+presentpostures_add_cli_test(cli_replay_strict_lenient
+  "replay|${CMAKE_CURRENT_BINARY_DIR}/wobbly.xdf|--setup|KW|--strict|--max-pose-spread-deg|30|--out|${CMAKE_CURRENT_BINARY_DIR}/wobbly_lenient"
+  "EXPECT_STDOUT=Table I.*KW +rectangle")
+set_tests_properties(cli_replay_strict cli_replay_strict_lenient PROPERTIES FIXTURES_REQUIRED cli_wobbly)
+
 # A session simulated from the CMU chalkboard BVH (no board pattern): replay --truth writes the
 # trace errors and traces.svg (the README's docs/cmu_chalkboard_traces.svg comes from these commands).
 set(cmu ${PROJECT_SOURCE_DIR}/tests/data/cmu_79_32_chalkboard_writing.bvh)

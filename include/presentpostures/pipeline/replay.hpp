@@ -121,7 +121,7 @@ struct ReplayOptions {
   double auto_max_residual_deg = 15;
   /// ...and one whose halves (first and second half of its pairs in time),
   /// solved alone, give coordinate offsets further apart than this (degrees).
-  double auto_max_split_deg = 10;
+  double auto_max_split_deg = 20;
   /// The Kinect's delay after the watches (latency.hpp): estimated from the
   /// first `latency_window` after the calibration poses and subtracted from
   /// every Kinect time, in every setup. A fixed value skips the estimate.
