@@ -12,9 +12,10 @@
 ///   the presenter rule.
 /// Frames: frame k (t_k = k * frame on the common time scale) leaves once
 /// every channel the pipeline waits for (the presenter and the watches with
-/// a role; in a session without them, every channel) has a sample at or
-/// after t_k, or at the deadline: when the newest receive time pushed (or
-/// given to advance()) reaches t_k + max_latency. Each channel then gives,
+/// a role; in a session without them, every watch and body) has a sample at
+/// or after t_k + min_latency (default 0), or at the deadline: when the
+/// newest receive time pushed (or given to advance()) reaches
+/// t_k + max_latency. Each channel then gives,
 /// at t_k:
 ///   - fresh:   samples bracket t_k (eq. 6 slerp, positions linearly);
 ///   - held:    its last sample is before t_k but at most max_hold old
@@ -94,10 +95,10 @@ struct LiveOptions {
   /// jitter (8 ms + 7 ms exponential in the simulator, bursts of 30-150 ms
   /// being held) and the Kinect's 33 ms frame period.
   Nanoseconds max_latency = std::chrono::milliseconds(100);
-  /// A frame never leaves before the newest receive time reaches t_k +
-  /// min_latency, even when every channel has it: room for reordered
-  /// packets (a sample older than the last frame out is late). Default 0:
-  /// as soon as possible. Replay uses its reorder horizon.
+  /// A frame leaves before the deadline only once every waited-for channel
+  /// has a sample min_latency after it: room for reordered packets (a
+  /// sample older than the last frame out is late). Default 0: as soon as
+  /// every channel has it. Replay uses its reorder horizon.
   Nanoseconds min_latency{0};
   /// A channel whose last sample is at most this far before t_k is held;
   /// beyond it is missing.
@@ -897,7 +898,7 @@ class LivePipeline {
   // --- frames ----------------------------------------------------------------
 
   /// The channels a frame waits for: the presenter and the watches with a
-  /// role; with none of them, every channel.
+  /// role; with none of them, every watch known and every body in view.
   bool determined(Nanoseconds t) const {
     bool any = false, all = true;
     const auto check = [&](Nanoseconds newest) {
@@ -913,8 +914,7 @@ class LivePipeline {
     for (const auto& w : watches_)
       if (w.role) check(w.samples.empty() ? never : w.samples.back().time);
     if (any) return all;
-    for (const auto& w : watches_)
-      if (!w.samples.empty()) check(w.samples.back().time);
+    for (const auto& w : watches_) check(w.samples.empty() ? never : w.samples.back().time);
     for (const auto& body : bodies_)
       if (!body.frames.empty()) check(body.frames.back().time);
     return any && all;
@@ -964,8 +964,7 @@ class LivePipeline {
     for (;;) {
       const Nanoseconds t = grid_.time(*next_frame_);
       const bool due = t <= due_until;
-      const bool ready =
-          determined(t) && (options_.min_latency.count() <= 0 || t <= newest_receive_ - options_.min_latency);
+      const bool ready = determined(t + options_.min_latency);
       if (!due && !ready) return;
       // Windows that ended before this frame are decided before it leaves.
       for (std::size_t s = 0; s < windows_.size(); ++s)

@@ -10,9 +10,14 @@
 ///   2. calibrate: the watches' offsets from the alignment and default-pose
 ///                 windows; bone lengths from the presenter's first tracked
 ///                 frames (ReplayOptions::bone_length_frames);
-///   3. frames:    every sample mapped to common time with the final clock
-///                 fit, put in time order by a bounded reorder buffer,
-///                 resampled onto the grid, traced per setup.
+///   3. frames:    the online pipeline (pipeline/live.hpp, docs/live.md)
+///                 fed from the log in file order, with the offline
+///                 refinement of passes 1-2 installed: every sample mapped
+///                 to common time with its clock's final fit, the
+///                 calibration, the presenter and its bone lengths; frames
+///                 leave when every channel is reorder_horizon past them (or
+///                 65536 frames behind the newest receive time), traced
+///                 per setup.
 ///
 /// Frames and times: the world is the Kinect camera space; frame k lies at
 /// t_k = k * frame on the common time scale (the host receive clock plus
@@ -34,7 +39,6 @@
 #include <algorithm>
 #include <array>
 #include <cstdint>
-#include <deque>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -49,11 +53,11 @@
 #include <presentpostures/io/session_log.hpp>
 #include <presentpostures/metrics.hpp>
 #include <presentpostures/pattern.hpp>
+#include <presentpostures/pipeline/live.hpp>
 #include <presentpostures/pipeline/session_events.hpp>
 #include <presentpostures/resample.hpp>
 #include <presentpostures/setups.hpp>
 #include <presentpostures/skeleton.hpp>
-#include <queue>
 #include <string>
 #include <type_traits>
 #include <variant>
@@ -88,7 +92,8 @@ struct ReplayOptions {
   /// Gap policy of the orientation channels (default: the paper's, interpolate always).
   GapPolicy gap = GapPolicy::interpolate_always();
   KinectTraceMode kinect_mode = KinectTraceMode::forward_kinematics;
-  /// Samples are held this long (common time) to be put in order.
+  /// Samples are put in order within this horizon (common time): a frame
+  /// leaves once every channel is this far past it (LiveOptions::min_latency).
   Nanoseconds reorder_horizon = std::chrono::milliseconds(500);
   std::size_t bone_length_frames = 3000;  ///< tracked presenter frames used for bone lengths
   CalibrationOptionsd calibration;
@@ -146,24 +151,6 @@ struct ReplayFrame {
 };
 
 namespace detail {
-
-/// Positions and states of the presenter's Kinect frames, for linear
-/// interpolation at frame times (orientations go through the resampler).
-struct KinectPositions {
-  Nanoseconds time{0};
-  std::array<Vector3, kinect_v2::joint_count> position;
-  std::array<kinect_v2::TrackingState, kinect_v2::joint_count> state;
-};
-
-template <class T>
-struct TimeOrdered {
-  Nanoseconds time;
-  std::uint64_t sequence;
-  T value;
-  bool operator>(const TimeOrdered& other) const {
-    return time != other.time ? time > other.time : sequence > other.sequence;
-  }
-};
 
 inline kinect_v2::Body to_body(const io::KinectBodySample& sample) {
   kinect_v2::Body body;
@@ -460,57 +447,50 @@ class Replay {
     return auto_calibrate(reference, sensor, options_.auto_calibration);
   }
 
-  /// The channel index of a watch role in the resampler: 25 wrist, 26 arm.
-  static std::size_t watch_channel_index(OrientationSource role) {
-    return role == OrientationSource::wrist_watch ? kinect_v2::joint_count : kinect_v2::joint_count + 1;
-  }
-
+  /// Pass 3 is the online pipeline (pipeline/live.hpp) fed from the log,
+  /// with the offline refinement of passes 1 and 2 installed: every clock's
+  /// final fit, the calibration, the presenter and its bone lengths, and
+  /// where the calibration windows end (the fused corrections learn after).
   void frames_pass(const FrameSink& sink) {
-    // Channels: 25 Kinect joints, the two watch roles, and in a watch-only session every watch as it is.
-    const std::size_t raw_watch_channel = kinect_v2::joint_count + 2;
-    const std::size_t channel_count = raw_watch_channel + (watch_only() ? watches_.size() : 0);
-    typename StreamingResampler<double>::Options resampler_options;
-    resampler_options.gap = options_.gap;
-    resampler_options.first_frame = first_frame_;
-    StreamingResampler<double> resampler(*grid_, channel_count, resampler_options);
-    // A channel that gets no sample holds every frame back until max_pending_frames
-    // (65536 frames, about 60 MB): close those now (leaves have no orientation of their own).
-    for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
-      if (!kinect_.presenter || kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))) resampler.close(j);
-    for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch})
-      if (std::none_of(watches_.begin(), watches_.end(),
-                       [&](const WatchChannel& w) { return w.role == role && w.sensor; }))
-        resampler.close(watch_channel_index(role));
-
-    std::map<std::uint32_t, ClockEstimator> replayed;
-    ClockEstimator kinect_replayed(kinect_.clock.options());
-    // XDF interleaves streams chunk by chunk, so only each stream is in
-    // (receive) order: every channel has its own reorder buffer and horizon.
-    using OrientationQueue =
-        std::priority_queue<detail::TimeOrdered<Quaterniond>, std::vector<detail::TimeOrdered<Quaterniond>>,
-                            std::greater<>>;
-    std::vector<OrientationQueue> orientation_queue(channel_count);
-    std::vector<Nanoseconds> channel_newest(channel_count,
-                                            Nanoseconds(std::numeric_limits<std::int64_t>::min()));
-    std::vector<Nanoseconds> channel_last = channel_newest;
-    std::priority_queue<detail::TimeOrdered<detail::KinectPositions>,
-                        std::vector<detail::TimeOrdered<detail::KinectPositions>>, std::greater<>>
-        position_queue;
-    Nanoseconds position_newest{std::numeric_limits<std::int64_t>::min()};
-    std::deque<detail::KinectPositions> positions;  // in time order, for interpolation
-    std::uint64_t sequence = 0;
-    std::int64_t next_frame = first_frame_;
-    const std::int64_t end_frame = first_frame_ + frame_count_;
+    LiveOptions live_options;
+    live_options.frame = frame_;
+    live_options.first_frame = first_frame_;
+    // A log interleaves its streams chunk by chunk, not in arrival order, so
+    // frames wait for every channel as long as the streaming resampler did
+    // (65536 frames), and each channel's reordered packets are put in order
+    // within the reorder horizon; nothing is held.
+    live_options.max_latency = frame_ * 65536;
+    live_options.min_latency = options_.reorder_horizon;
+    live_options.body_timeout = live_options.max_latency;  // the presenter is pinned, never forgotten
+    live_options.max_hold = Nanoseconds(0);
+    live_options.watch_max_gap = options_.gap.max_gap;
+    live_options.kinect_max_gap = options_.kinect_max_gap;
+    live_options.setups = options_.setups;
+    live_options.fusion = options_.fusion;
+    live_options.kinect_mode = options_.kinect_mode;
+    live_options.clock_model = options_.clock_model;
+    live_options.skeleton = skeleton_;
+    LivePipeline live(live_options);
+    live.set_dominant(events_.dominant);
+    if (kinect_.presenter) live.set_presenter(*kinect_.presenter);
+    live.set_kinect_clock(kinect_.clock);
+    for (const auto& window : {events_.alignment, events_.default_pose})
+      if (window) live.hold_learning_until(window->end);
+    // The watches that take part: each calibrated watch on its bone, or in a
+    // watch-only session every watch (registered in watches_ order, the frames' order).
+    std::vector<bool> used(watches_.size(), false);
+    for (std::size_t w = 0; w < watches_.size(); ++w) {
+      const WatchChannel& channel = watches_[w];
+      used[w] = watch_only() || (channel.role && channel.sensor);
+      if (!used[w]) continue;
+      live.set_watch_clock(channel.identity, channel.clock);
+      if (channel.role && channel.sensor) {
+        live.set_calibration(channel.identity, *channel.sensor);
+        live.assign_role(channel.identity, channel.role);
+      }
+    }
 
     const std::size_t setups = options_.setups.size();
-    std::vector<SetupModeld> models;
-    models.reserve(setups);  // FusedArm keeps a reference to its model's skeleton
-    std::vector<std::optional<FusedArm>> fused(setups);
-    for (std::size_t s = 0; s < setups; ++s) {
-      models.emplace_back(skeleton_, options_.setups[s], events_.dominant, options_.kinect_mode);
-      if (options_.setups[s] == Setup::fused)
-        fused[s].emplace(models[s].skeleton(), events_.dominant, options_.fusion);
-    }
     const bool table = events_.board && events_.pattern;
     std::vector<std::vector<StreamingShapeMetrics<double, 2>>> table_accumulators(setups);
     std::vector<std::size_t> window_shape;  // per shape window: its shape's index in the pattern
@@ -530,19 +510,12 @@ class Replay {
       in_shape.resize(shapes.size());
     }
     missing_.assign(setups, {});
-    std::vector<std::optional<kinect_v2::BodyPose<double>>> last_body(setups);
+    const std::size_t wrist = kinect_v2::index(kinect_v2::wrist(events_.dominant));
+    std::int64_t next_frame = first_frame_;
+    const std::int64_t end_frame = first_frame_ + frame_count_;
     ReplayFrame out;
     out.trace.resize(setups);
     out.body.resize(setups);
-    SetupFrame<double> setup_frame(kinect_v2::joint_count);
-    Frame<double> frame;
-    const std::size_t wrist = kinect_v2::index(kinect_v2::wrist(events_.dominant));
-    std::array<kinect_v2::TrackingState, kinect_v2::joint_count> states{};
-    // In the calibration windows a watch lies on the table or is being strapped
-    // on: the fused corrections learn only after them, whatever the calibration mode.
-    Nanoseconds watches_worn_from{std::numeric_limits<std::int64_t>::min()};
-    for (const auto& window : {events_.alignment, events_.default_pose})
-      if (window) watches_worn_from = std::max(watches_worn_from, window->end);
 
     // As board_metrics_by_windows: a point counts once for each shape with a window [begin, end) around it.
     const auto find_shapes = [&](Nanoseconds t) {
@@ -555,51 +528,11 @@ class Replay {
         }
       return any;
     };
-
-    const auto emit = [&](const Frame<double>& f) {
-      // Kinect positions: drop frames no longer needed, interpolate.
-      while (positions.size() >= 2 && positions[1].time <= f.time) positions.pop_front();
-      for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) setup_frame.kinect_position[j].reset();
-      states.fill(kinect_v2::TrackingState::NotTracked);
-      if (positions.size() >= 2 && positions[0].time <= f.time && f.time <= positions[1].time &&
-          positions[1].time - positions[0].time <= options_.kinect_max_gap) {
-        const double s =
-            static_cast<double>((f.time - positions[0].time).count()) /
-            static_cast<double>(std::max<std::int64_t>(1, (positions[1].time - positions[0].time).count()));
-        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-          setup_frame.kinect_position[j] = (1 - s) * positions[0].position[j] + s * positions[1].position[j];
-          states[j] = std::min(positions[0].state[j], positions[1].state[j]);
-        }
-      } else if (!positions.empty() && positions[0].time == f.time) {
-        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-          setup_frame.kinect_position[j] = positions[0].position[j];
-          states[j] = positions[0].state[j];
-        }
-      }
-      for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
-        setup_frame.orientation(OrientationSource::kinect, j) =
-            f.status[j] == FrameStatus::valid ? std::optional<Quaterniond>(f.q[j]) : std::nullopt;
-      for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
-        const std::size_t c = watch_channel_index(role);
-        const std::size_t bone =
-            kinect_v2::index(role == OrientationSource::wrist_watch ? kinect_v2::wrist(events_.dominant)
-                                                                    : kinect_v2::elbow(events_.dominant));
-        setup_frame.orientation(role, bone) =
-            f.status[c] == FrameStatus::valid ? std::optional<Quaterniond>(f.q[c]) : std::nullopt;
-      }
-      out.index = f.index;
-      out.time = f.time;
-      out.watch_orientation.resize(channel_count - raw_watch_channel);
-      for (std::size_t w = 0; w < out.watch_orientation.size(); ++w)
-        out.watch_orientation[w] = f.status[raw_watch_channel + w] == FrameStatus::valid
-                                       ? std::optional<Quaterniond>(f.q[raw_watch_channel + w])
-                                       : std::nullopt;
-      out.wrist_state = states[wrist];
-      const bool keep = table && find_shapes(f.time);
-      const bool watches_worn = f.time > watches_worn_from;
+    const auto emit = [&](std::int64_t k) {
+      out.index = k;
+      out.time = grid_->time(k);
+      const bool keep = table && find_shapes(out.time);
       for (std::size_t s = 0; s < setups; ++s) {
-        out.trace[s] = fused[s] ? fused[s]->update(f.time, setup_frame, states, watches_worn)
-                                : models[s].trace(setup_frame);
         if (!out.trace[s].position)
           ++missing_[s][out.trace[s].problem == TraceProblem::anchor_position_missing
                             ? "kinect_position_missing"
@@ -609,134 +542,58 @@ class Replay {
           for (std::size_t shape = 0; shape < in_shape.size(); ++shape)
             if (in_shape[shape]) table_accumulators[s][shape].add(board_point);
         }
-        out.body[s] = body_pose(models[s], setup_frame, last_body[s]);
-        if (fused[s] && out.body[s] && out.trace[s].position) {
-          out.body[s]->world_q_bone[fused[s]->upper_arm_bone()] = fused[s]->upper_arm();
-          out.body[s]->world_q_bone[fused[s]->forearm_bone()] = fused[s]->forearm();
-        }
-        last_body[s] = out.body[s];
       }
       sink(out);
     };
-
-    const auto release = [&](std::size_t c, Nanoseconds until) {
-      auto& queue = orientation_queue[c];
-      while (!queue.empty() && queue.top().time < until) {
-        const auto& item = queue.top();
-        if (item.time <= channel_last[c])
-          ++late_samples_;  // later than the reorder horizon, or a repeated time
-        else if (resampler.push(c, item.time, item.value) == SampleStatus::accepted)
-          channel_last[c] = item.time;
-        queue.pop();
-      }
+    // A grid frame no channel had anything for: no trace, the body as it was.
+    const auto emit_empty = [&](std::int64_t k) {
+      for (std::size_t s = 0; s < setups; ++s)
+        out.trace[s] = {std::nullopt, no_parent, TraceProblem::anchor_position_missing, no_parent};
+      out.wrist_state = kinect_v2::TrackingState::NotTracked;
+      out.watch_orientation.assign(watch_only() ? watches_.size() : 0, std::nullopt);
+      emit(k);
     };
-    const auto add_orientation = [&](std::size_t c, Nanoseconds t, const Quaterniond& q) {
-      orientation_queue[c].push({t, sequence++, q});
-      channel_newest[c] = std::max(channel_newest[c], t);
-      release(c, channel_newest[c] - options_.reorder_horizon);
-    };
-    const auto release_positions = [&](Nanoseconds until) {
-      while (!position_queue.empty() && position_queue.top().time < until) {
-        if (positions.empty() || position_queue.top().time > positions.back().time)
-          positions.push_back(position_queue.top().value);
-        position_queue.pop();
-      }
-    };
+    LiveFrame frame;
     const auto pull_frames = [&] {
-      // A frame is emitted once the Kinect positions around it are known too.
-      while (next_frame < end_frame &&
-             (watch_only() || (!positions.empty() && positions.back().time > grid_->time(next_frame))) &&
-             resampler.pull(frame)) {
-        emit(frame);
-        ++next_frame;
+      while (live.pull(frame)) {
+        if (frame.index >= end_frame) continue;
+        for (; next_frame < frame.index; ++next_frame) emit_empty(next_frame);
+        for (std::size_t s = 0; s < setups; ++s) {
+          out.trace[s] = frame.setups[s].wrist;
+          out.body[s] = std::move(frame.setups[s].body);
+        }
+        out.wrist_state = frame.presenter ? frame.joint_state[wrist] : kinect_v2::TrackingState::NotTracked;
+        out.watch_orientation.clear();
+        if (watch_only())
+          for (const auto& watch : frame.watches) out.watch_orientation.push_back(watch.earth_q_sensor);
+        emit(next_frame++);
       }
     };
 
     stream([&](const io::SessionRecord& record) {
       if (const auto* w = std::get_if<io::WatchSample>(&record.data)) {
-        WatchChannel& channel = watch(*record.stream);
-        auto [it, fresh] = replayed.try_emplace(channel.stream_id, channel.clock.options());
-        const Nanoseconds t = watch_common(channel, it->second, *w);
-        const auto q = safe_normalized(from_wxyz<double>(w->wxyz[0], w->wxyz[1], w->wxyz[2], w->wxyz[3]));
-        if (q && watch_only())
-          add_orientation(raw_watch_channel + static_cast<std::size_t>(&channel - watches_.data()), t, *q);
-        if (!channel.role || !channel.sensor) return true;
-        if (!q) {
-          ++late_samples_;
-          return true;
-        }
-        add_orientation(watch_channel_index(*channel.role), t, channel.sensor->world_q_bone(*q));
+        const WatchChannel& channel = watch(*record.stream);
+        if (!used[static_cast<std::size_t>(&channel - watches_.data())]) return true;
+        live.push_watch(channel.identity, w->receive_time, w->timestamp_ms,
+                        from_wxyz<double>(w->wxyz[0], w->wxyz[1], w->wxyz[2], w->wxyz[3]));
       } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
         if (!kinect_.presenter || k->tracking_id != *kinect_.presenter) return true;
-        const Nanoseconds ticks = from_kinect_ticks(k->relative_time_ticks);
-        const PacketResult result = kinect_replayed.add(k->receive_time, ticks);
-        const Nanoseconds t = kinect_.clock.to_common(result.segment, ticks, options_.clock_model);
-        detail::KinectPositions p;
-        p.time = t;
-        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-          const auto& joint = k->joints[j];
-          p.position[j] = Vector3(joint.position_m[0], joint.position_m[1], joint.position_m[2]);
-          p.state[j] = static_cast<kinect_v2::TrackingState>(joint.tracking_state);
-          if (kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))) continue;
-          const auto q = safe_normalized(from_wxyz(joint.orientation_wxyz[0], joint.orientation_wxyz[1],
-                                                   joint.orientation_wxyz[2], joint.orientation_wxyz[3]));
-          if (q) add_orientation(j, t, *q);
-        }
-        position_queue.push({t, sequence++, p});
-        position_newest = std::max(position_newest, t);
-        release_positions(position_newest - options_.reorder_horizon);
+        live.push_body(k->receive_time, from_kinect_ticks(k->relative_time_ticks), detail::to_body(*k));
       }
       pull_frames();
       return true;
     });
-    const Nanoseconds everything(std::numeric_limits<std::int64_t>::max());
-    for (std::size_t c = 0; c < channel_count; ++c) release(c, everything);
-    release_positions(everything);
-    resampler.close_all();
-    while (next_frame < end_frame && resampler.pull(frame)) {
-      emit(frame);
-      ++next_frame;
-    }
+    live.finish();
+    pull_frames();
     // Frames the channels never determined (the grid outlasts every sample) are still emitted, empty.
-    for (; next_frame < end_frame; ++next_frame) {
-      frame.index = next_frame;
-      frame.time = grid_->time(next_frame);
-      frame.q.assign(channel_count, Quaterniond(NAN, NAN, NAN, NAN));
-      frame.status.assign(channel_count, FrameStatus::after_last);
-      emit(frame);
-    }
+    for (; next_frame < end_frame; ++next_frame) emit_empty(next_frame);
+    late_samples_ = live.counters().late + live.counters().duplicate + live.counters().invalid;
     table_.assign(setups, {});
     for (std::size_t s = 0; s < setups; ++s)
       for (std::size_t shape = 0; shape < table_accumulators[s].size(); ++shape)
         table_[s].push_back(
             {events_.pattern->shapes[shape].id,
              {table_accumulators[s][shape].trace_points(), table_accumulators[s][shape].metrics()}});
-  }
-
-  /// The whole body of a setup: each bone from its source, else from the
-  /// Kinect; leaves (no orientation of their own) follow their parent; a
-  /// bone with nothing keeps the previous frame's orientation.
-  std::optional<kinect_v2::BodyPose<double>> body_pose(
-      const SetupModeld& model, const SetupFrame<double>& frame,
-      const std::optional<kinect_v2::BodyPose<double>>& previous) const {
-    const std::size_t root = kinect_v2::index(kinect_v2::JointType::SpineBase);
-    if (!frame.kinect_position[root] && !previous) return std::nullopt;
-    kinect_v2::BodyPose<double> pose;
-    pose.root_position = frame.kinect_position[root] ? *frame.kinect_position[root] : previous->root_position;
-    pose.world_q_bone.resize(kinect_v2::joint_count);
-    const auto resolved = model.orientations(frame);
-    for (const std::size_t b : skeleton_.evaluation_order()) {
-      std::optional<Quaterniond> q = resolved[b];
-      if (!q) q = frame.orientation(OrientationSource::kinect, b);
-      if (!q && kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(b)) &&
-          skeleton_.bone(b).parent != no_parent)
-        q = pose.world_q_bone[skeleton_.bone(b).parent];
-      if (!q && previous) q = previous->world_q_bone[b];
-      if (!q) return std::nullopt;
-      pose.world_q_bone[b] = *q;
-      pose.derived[b] = !resolved[b].has_value();
-    }
-    return pose;
   }
 
   std::string path_;
