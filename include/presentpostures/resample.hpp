@@ -824,13 +824,6 @@ class StreamingResampler {
     bool closed = false;
   };
 
-  // A sample after close(): the frames already pending stay after_last; the
-  // channel determines the ones after them again.
-  void reopen(Channel& channel) {
-    channel.closed = false;
-    channel.next_frame = std::max(next_emit_ + static_cast<std::int64_t>(pending_frames()), forced_until_);
-  }
-
   bool channels_determined(std::int64_t k) const {
     for (const Channel& channel : channels_)
       if (channel.next_frame <= k) return false;
@@ -868,6 +861,13 @@ class StreamingResampler {
   }
   FrameStatus& pending_status(std::int64_t k, std::size_t c) {
     return pending_status_[static_cast<std::size_t>(k - next_emit_) * channels_.size() + c];
+  }
+
+  // A sample after close(): the frames already pending stay after_last; the
+  // channel determines the ones after them again.
+  void reopen(Channel& channel) {
+    channel.closed = false;
+    channel.next_frame = std::max(next_emit_ + static_cast<std::int64_t>(pending_frames()), forced_until_);
   }
 
   FrameGrid grid_;
