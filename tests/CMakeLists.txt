@@ -45,6 +45,7 @@ presentpostures_add_test(test_quaternion test_quaternion.cpp)
 presentpostures_add_test(test_symmetric_eigen test_symmetric_eigen.cpp)
 presentpostures_add_test(test_calibration test_calibration.cpp)
 presentpostures_add_test(test_auto_calibration test_auto_calibration.cpp SLOW)
+presentpostures_add_test(test_latency test_latency.cpp)
 presentpostures_add_test(test_csv test_csv.cpp)
 presentpostures_add_test(test_skeleton test_skeleton.cpp)
 presentpostures_add_test(test_kinect_v2 test_kinect_v2.cpp)
@@ -119,6 +120,9 @@ if(TARGET presentpostures::metrics)
   if(nlohmann_json_FOUND)
     presentpostures_add_test(test_replay test_replay.cpp SLOW LIBS presentpostures::metrics nlohmann_json::nlohmann_json
                              SHARDS fusion auto_calibration setting2 table1)
+    # Issue 20: latency, automatic calibration's checks, diagnostics (simulate and replay end to end).
+    presentpostures_add_test(test_calibration_fusion test_calibration_fusion.cpp SLOW LIBS presentpostures::metrics
+                             nlohmann_json::nlohmann_json)
     # The online pipeline: deadlines, presenter, calibration states, memory, loopback pacing.
     presentpostures_add_test(test_live test_live.cpp SLOW
                              LIBS presentpostures::metrics nlohmann_json::nlohmann_json Threads::Threads)

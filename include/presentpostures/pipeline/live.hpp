@@ -12,9 +12,10 @@
 ///   the presenter rule.
 /// Frames: frame k (t_k = k * frame on the common time scale) leaves once
 /// every channel the pipeline waits for (the presenter and the watches with
-/// a role; in a session without them, every channel) has a sample at or
-/// after t_k, or at the deadline: when the newest receive time pushed (or
-/// given to advance()) reaches t_k + max_latency. Each channel then gives,
+/// a role; in a session without them, every watch and body) has a sample at
+/// or after t_k + min_latency (default 0), or at the deadline: when the
+/// newest receive time pushed (or given to advance()) reaches
+/// t_k + max_latency. Each channel then gives,
 /// at t_k:
 ///   - fresh:   samples bracket t_k (eq. 6 slerp, positions linearly);
 ///   - held:    its last sample is before t_k but at most max_hold old
@@ -94,6 +95,14 @@ struct LiveOptions {
   /// jitter (8 ms + 7 ms exponential in the simulator, bursts of 30-150 ms
   /// being held) and the Kinect's 33 ms frame period.
   Nanoseconds max_latency = std::chrono::milliseconds(100);
+  /// A frame leaves before the deadline only once every waited-for channel
+  /// has a sample min_latency after it: room for reordered packets (a
+  /// sample older than the last frame out is late). Default 0: as soon as
+  /// every channel has it. Replay uses its reorder horizon.
+  Nanoseconds min_latency{0};
+  /// Subtracted from every Kinect body time: the Kinect's delay after the
+  /// watches (latency.hpp; the replay estimates it). Default 0.
+  Nanoseconds kinect_delay{0};
   /// A channel whose last sample is at most this far before t_k is held;
   /// beyond it is missing.
   Nanoseconds max_hold = std::chrono::milliseconds(200);
@@ -413,7 +422,7 @@ class LivePipeline {
               : kinect_clock_.to_common(result.segment, *sensor_time, options_.clock_model);
     }
     detail::BodySampleT sample;
-    sample.time = t;
+    sample.time = t - options_.kinect_delay;
     for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
       const auto& joint = body.joints[j];
       sample.position[j] =
@@ -533,8 +542,8 @@ class LivePipeline {
 
   // --- presenter -----------------------------------------------------------
 
-  /// Pins the presenter to `tracking_id` (it need not be in view yet);
-  /// nullopt returns to the rule. A pinned body that is lost unpins.
+  /// Pins the presenter to `tracking_id` (it need not be in view yet, and
+  /// stays the presenter while out of view); nullopt returns to the rule.
   void set_presenter(std::optional<std::uint64_t> tracking_id) {
     pinned_ = tracking_id;
     if (tracking_id) change_presenter(tracking_id);
@@ -748,8 +757,7 @@ class LivePipeline {
     for (auto it = bodies_.begin(); it != bodies_.end();) {
       if (now - it->last_receive > options_.body_timeout) {
         ++counters_.forgotten_bodies;
-        if (pinned_ == it->tracking_id) pinned_.reset();
-        if (presenter_ == it->tracking_id) change_presenter(std::nullopt);
+        if (presenter_ == it->tracking_id && !pinned_) change_presenter(std::nullopt);
         it = bodies_.erase(it);
       } else {
         ++it;
@@ -893,7 +901,7 @@ class LivePipeline {
   // --- frames ----------------------------------------------------------------
 
   /// The channels a frame waits for: the presenter and the watches with a
-  /// role; with none of them, every channel.
+  /// role; with none of them, every watch known and every body in view.
   bool determined(Nanoseconds t) const {
     bool any = false, all = true;
     const auto check = [&](Nanoseconds newest) {
@@ -909,8 +917,7 @@ class LivePipeline {
     for (const auto& w : watches_)
       if (w.role) check(w.samples.empty() ? never : w.samples.back().time);
     if (any) return all;
-    for (const auto& w : watches_)
-      if (!w.samples.empty()) check(w.samples.back().time);
+    for (const auto& w : watches_) check(w.samples.empty() ? never : w.samples.back().time);
     for (const auto& body : bodies_)
       if (!body.frames.empty()) check(body.frames.back().time);
     return any && all;
@@ -960,7 +967,7 @@ class LivePipeline {
     for (;;) {
       const Nanoseconds t = grid_.time(*next_frame_);
       const bool due = t <= due_until;
-      const bool ready = determined(t);
+      const bool ready = determined(t + options_.min_latency);
       if (!due && !ready) return;
       // Windows that ended before this frame are decided before it leaves.
       for (std::size_t s = 0; s < windows_.size(); ++s)

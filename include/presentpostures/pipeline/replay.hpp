@@ -10,9 +10,14 @@
 ///   2. calibrate: the watches' offsets from the alignment and default-pose
 ///                 windows; bone lengths from the presenter's first tracked
 ///                 frames (ReplayOptions::bone_length_frames);
-///   3. frames:    every sample mapped to common time with the final clock
-///                 fit, put in time order by a bounded reorder buffer,
-///                 resampled onto the grid, traced per setup.
+///   3. frames:    the online pipeline (pipeline/live.hpp, docs/live.md)
+///                 fed from the log in file order, with the offline
+///                 refinement of passes 1-2 installed: every sample mapped
+///                 to common time with its clock's final fit, the
+///                 calibration, the presenter and its bone lengths; frames
+///                 leave when every channel is reorder_horizon past them (or
+///                 65536 frames behind the newest receive time), traced
+///                 per setup.
 ///
 /// Frames and times: the world is the Kinect camera space; frame k lies at
 /// t_k = k * frame on the common time scale (the host receive clock plus
@@ -34,7 +39,6 @@
 #include <algorithm>
 #include <array>
 #include <cstdint>
-#include <deque>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -47,13 +51,14 @@
 #include <presentpostures/clock.hpp>
 #include <presentpostures/fusion.hpp>
 #include <presentpostures/io/session_log.hpp>
+#include <presentpostures/latency.hpp>
 #include <presentpostures/metrics.hpp>
 #include <presentpostures/pattern.hpp>
+#include <presentpostures/pipeline/live.hpp>
 #include <presentpostures/pipeline/session_events.hpp>
 #include <presentpostures/resample.hpp>
 #include <presentpostures/setups.hpp>
 #include <presentpostures/skeleton.hpp>
-#include <queue>
 #include <string>
 #include <type_traits>
 #include <variant>
@@ -77,6 +82,19 @@ inline AutoCalibrationOptionsd kinect_auto_calibration_options() {
   return options;
 }
 
+/// The pose windows' limit in a replay: 5 degrees (largest sample from the
+/// window mean). Chosen from measured windows of 1.9 s (the default pose
+/// window): every window of real motion in tests/data (KERAAL Vicon
+/// forearms and arms 21-180, CMU 79_32 arms 5.9-133, an Android phone
+/// drawing 5.1-47 degrees) lies above it; a simulated presenter's sway and
+/// tremor (1.5 + 0.3 degrees peak per axis) with 0.3 degrees of sensor
+/// noise gives 1.5-3.5 below it (docs/calibration-fusion.md).
+inline CalibrationOptionsd replay_calibration_options() {
+  CalibrationOptionsd options;
+  options.max_spread_deg = 5;
+  return options;
+}
+
 /// Options with their defaults.
 struct ReplayOptions {
   std::vector<Setup> setups{Setup::K, Setup::KW, Setup::KWA};
@@ -88,10 +106,11 @@ struct ReplayOptions {
   /// Gap policy of the orientation channels (default: the paper's, interpolate always).
   GapPolicy gap = GapPolicy::interpolate_always();
   KinectTraceMode kinect_mode = KinectTraceMode::forward_kinematics;
-  /// Samples are held this long (common time) to be put in order.
+  /// Samples are put in order within this horizon (common time): a frame
+  /// leaves once every channel is this far past it (LiveOptions::min_latency).
   Nanoseconds reorder_horizon = std::chrono::milliseconds(500);
   std::size_t bone_length_frames = 3000;  ///< tracked presenter frames used for bone lengths
-  CalibrationOptionsd calibration;
+  CalibrationOptionsd calibration = replay_calibration_options();
   CalibrationMode calibration_mode = CalibrationMode::poses_if_present;
   /// Automatic calibration pairs each watch with the presenter's Kinect bone
   /// (both joints Tracked) in this first part of the session...
@@ -99,6 +118,37 @@ struct ReplayOptions {
   /// ...using at most this many pairs, evenly spaced.
   std::size_t auto_calibration_pairs = 600;
   AutoCalibrationOptionsd auto_calibration = kinect_auto_calibration_options();
+  /// Automatic calibration uses only instants where the watch turns at
+  /// least this fast (rad/s, over +-250 ms): a watch lying on the table or
+  /// an arm at rest tells nothing and, off its bone, spoils the solve.
+  double auto_min_speed = 0.2;
+  /// ...refuses a solve whose residual RMS exceeds this (degrees)...
+  double auto_max_residual_deg = 15;
+  /// ...and one whose halves (first and second half of its pairs in time),
+  /// solved alone, give coordinate offsets further apart than this (degrees).
+  double auto_max_split_deg = 20;
+  /// The Kinect's delay after the watches (latency.hpp): estimated from the
+  /// first `latency_window` after the calibration poses and subtracted from
+  /// every Kinect time, in every setup. A fixed value skips the estimate.
+  bool compensate_latency = true;
+  std::optional<Nanoseconds> kinect_latency;
+  Nanoseconds latency_window = std::chrono::seconds(120);
+  LatencyOptionsd latency;
+  /// The default pose's heading: the Kinect's (shoulder and hip lines in the
+  /// window) is used where the event gives none or the two disagree by
+  /// more than this (degrees); both are reported.
+  double max_heading_disagreement_deg = 10;
+};
+
+/// A refused or doubtful step, for stderr and report.json: which sensor,
+/// which step, the measured value and its limit.
+struct CalibrationDiagnostic {
+  std::string sensor;  ///< watch identity, "kinect" or a setup name
+  std::string
+      step;  ///< "coordinate_offset", "bone_offset", "auto_calibration", "latency", "heading", "setup"
+  std::string severity;  ///< "refused" or "doubtful"
+  double measured = NAN, limit = NAN;
+  std::string message;
 };
 
 /// One watch as the replay sees it.
@@ -112,7 +162,8 @@ struct WatchChannel {
   Nanoseconds first_common{0}, last_common{0};
   OffsetEstimate<double> coordinate, bone;                   ///< calibration from the poses
   std::optional<AutoCalibrationEstimate<double>> automatic;  ///< calibration from motion, when tried
-  std::optional<CalibratedSensord> sensor;                   ///< the calibration in use
+  std::optional<double> automatic_split_deg;  ///< the halves' disagreement, when both halves solved
+  std::optional<CalibratedSensord> sensor;    ///< the calibration in use
 };
 
 struct KinectChannel {
@@ -147,24 +198,6 @@ struct ReplayFrame {
 
 namespace detail {
 
-/// Positions and states of the presenter's Kinect frames, for linear
-/// interpolation at frame times (orientations go through the resampler).
-struct KinectPositions {
-  Nanoseconds time{0};
-  std::array<Vector3, kinect_v2::joint_count> position;
-  std::array<kinect_v2::TrackingState, kinect_v2::joint_count> state;
-};
-
-template <class T>
-struct TimeOrdered {
-  Nanoseconds time;
-  std::uint64_t sequence;
-  T value;
-  bool operator>(const TimeOrdered& other) const {
-    return time != other.time ? time > other.time : sequence > other.sequence;
-  }
-};
-
 inline kinect_v2::Body to_body(const io::KinectBodySample& sample) {
   kinect_v2::Body body;
   body.tracking_id = sample.tracking_id;
@@ -191,6 +224,9 @@ class Replay {
   /// Passes 1 and 2 (scan, calibrate). Throws InputError for a malformed log.
   void prepare() {
     scan();
+    for (const auto& problem : events_.problems) diagnose("board", "event", "refused", NAN, NAN, problem);
+    if (!events_.board && (events_.pattern || !events_.shape_windows.empty()))
+      diagnose("board", "event", "refused", NAN, NAN, "no board event: no Table I");
     calibrate();
     prepared_ = true;
   }
@@ -214,6 +250,18 @@ class Replay {
   /// No Kinect body: frames carry the watches' own orientations, no traces.
   bool watch_only() const { return !kinect_.presenter; }
   std::uint64_t late_samples() const { return late_samples_; }
+  /// The Kinect latency estimate (prepare()); kinect_shift() is what was subtracted from Kinect times.
+  const LatencyEstimate<double>& latency() const { return latency_; }
+  Nanoseconds kinect_shift() const { return kinect_shift_; }
+  /// "bone_direction" (calibrated watches), "angular_speed" (none calibrated) or "none".
+  const std::string& latency_method() const { return latency_method_; }
+  /// The default pose's heading (rad about world +y): from the Kinect skeleton, and the one in use.
+  std::optional<double> kinect_heading() const { return kinect_heading_; }
+  std::optional<double> event_heading() const { return event_heading_; }
+  /// The rotation of the rest pose the default pose was calibrated with.
+  const Quaterniond& world_q_rest_pose() const { return rest_pose_in_use_; }
+  /// Every refused or doubtful step so far (prepare(), then run() adds the setups without a trace).
+  const std::vector<CalibrationDiagnostic>& diagnostics() const { return diagnostics_; }
 
   /// Table I after run(): table()[setup index][shape] for the pattern's shapes.
   const std::vector<std::vector<std::pair<BoardShapeId, TableEntry>>>& table() const { return table_; }
@@ -339,23 +387,61 @@ class Replay {
     return true;
   }
 
+  /// After the calibration poses (a watch on the table, or being strapped on, is not on its bone).
+  Nanoseconds watches_worn_from() const {
+    Nanoseconds from{std::numeric_limits<std::int64_t>::min()};
+    for (const auto& window : {events_.alignment, events_.default_pose})
+      if (window) from = std::max(from, window->end);
+    return from;
+  }
+
+  void diagnose(std::string sensor, std::string step, std::string severity, double measured, double limit,
+                std::string message) {
+    diagnostics_.push_back(
+        {std::move(sensor), std::move(step), std::move(severity), measured, limit, std::move(message)});
+  }
+
+  /// The horizontal heading (rad about +y) of the body in the frames: the
+  /// shoulder and hip lines (right minus left), averaged, against the rest
+  /// pose's (+x: the rest pose faces the sensor).
+  static std::optional<double> heading_of(const std::vector<std::array<Vector3, 4>>& frames) {
+    Vector3 line = Vector3::Zero();
+    for (const auto& f : frames) line += (f[0] - f[1]) + (f[2] - f[3]);
+    line.y() = 0;
+    if (frames.size() < 5 || !(line.norm() > 1e-6)) return std::nullopt;
+    // The rotation about +y taking +x to `line`: x' = cos a, z' = -sin a.
+    return std::atan2(-line.z(), line.x());
+  }
+
   void calibrate() {
     skeleton_ = kinect_v2::skeleton<double>();
     std::map<std::uint32_t, ClockEstimator> replayed;
     std::map<std::uint32_t, std::pair<std::vector<Quaterniond>, std::vector<Quaterniond>>> windows;
     std::vector<std::vector<std::optional<Vector3>>> tracked;
     ClockEstimator kinect_replayed(kinect_.clock.options());
+    const Nanoseconds start = std::max(watches_worn_from(), grid_->time(first_frame_));
     // Automatic calibration: watch samples and tracked Kinect bones in the window, by common time.
     const bool automatic = !use_poses() && kinect_.presenter;
-    const Nanoseconds auto_begin = grid_->time(first_frame_);
+    const Nanoseconds auto_begin = start;
     const Nanoseconds auto_end = auto_begin + options_.auto_calibration_window;
     std::map<std::uint32_t, std::vector<std::pair<Nanoseconds, Quaterniond>>> auto_watch;
     std::map<std::size_t, std::vector<std::pair<Nanoseconds, Quaterniond>>> auto_kinect;
-    const Nanoseconds calibration_end =
-        (automatic ? auto_end
-                   : std::max(events_.alignment ? events_.alignment->end : Nanoseconds(0),
-                              events_.default_pose ? events_.default_pose->end : Nanoseconds(0))) +
-        options_.reorder_horizon + std::chrono::seconds(1);
+    // Latency: per role (0 wrist, 1 arm) the watch's samples and the Kinect bone's directions.
+    const bool estimate_latency =
+        options_.compensate_latency && !options_.kinect_latency && kinect_.presenter;
+    const Nanoseconds latency_end = start + options_.latency_window;
+    std::array<LatencyPair<double>, 2> latency_pairs;
+    // Default-pose heading: shoulder and hip positions (right, left) of the Kinect frames in the window.
+    std::vector<std::array<Vector3, 4>> heading_frames;
+    Nanoseconds calibration_end =
+        automatic ? auto_end
+                  : std::max(events_.alignment ? events_.alignment->end : Nanoseconds(0),
+                             events_.default_pose ? events_.default_pose->end : Nanoseconds(0));
+    if (estimate_latency) calibration_end = std::max(calibration_end, latency_end + options_.latency.max_lag);
+    calibration_end += options_.reorder_horizon + std::chrono::seconds(1);
+    const auto role_index = [](OrientationSource role) {
+      return role == OrientationSource::wrist_watch ? 0 : 1;
+    };
     stream([&](const io::SessionRecord& record) {
       if (const auto* w = std::get_if<io::WatchSample>(&record.data)) {
         WatchChannel& channel = watch(*record.stream);
@@ -368,28 +454,53 @@ class Replay {
           windows[channel.stream_id].second.push_back(*q);
         if (q && automatic && channel.role && t >= auto_begin && t <= auto_end)
           auto_watch[channel.stream_id].emplace_back(t, *q);
+        if (q && estimate_latency && channel.role && t >= start && t <= latency_end)
+          latency_pairs[role_index(*channel.role)].watch.emplace_back(t, *q);
       } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
         if (!kinect_.presenter || k->tracking_id != *kinect_.presenter) return true;
         const Nanoseconds ticks = from_kinect_ticks(k->relative_time_ticks);
         const PacketResult result = kinect_replayed.add(k->receive_time, ticks);
         const Nanoseconds t = kinect_.clock.to_common(result.segment, ticks, options_.clock_model);
+        const auto position = [&](std::size_t j) {
+          return Vector3(k->joints[j].position_m[0], k->joints[j].position_m[1], k->joints[j].position_m[2]);
+        };
+        const auto both_tracked = [&](std::size_t bone) {
+          return k->joints[bone].tracking_state == 2 &&
+                 k->joints[kinect_v2::parents[bone]].tracking_state == 2;
+        };
         if (automatic && t >= auto_begin && t <= auto_end)
           for (const OrientationSource role :
                {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
             const std::size_t bone = watch_bone(role);
             const auto& joint = k->joints[bone];
-            if (joint.tracking_state != 2 || k->joints[kinect_v2::parents[bone]].tracking_state != 2)
-              continue;
+            if (!both_tracked(bone)) continue;
             const auto q = safe_normalized(from_wxyz(joint.orientation_wxyz[0], joint.orientation_wxyz[1],
                                                      joint.orientation_wxyz[2], joint.orientation_wxyz[3]));
             if (q) auto_kinect[bone].emplace_back(t, *q);
           }
+        if (estimate_latency && t >= start + options_.latency.min_lag &&
+            t <= latency_end + options_.latency.max_lag)
+          for (const OrientationSource role :
+               {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
+            const std::size_t bone = watch_bone(role);
+            if (!both_tracked(bone)) continue;
+            const Vector3 d = position(bone) - position(kinect_v2::parents[bone]);
+            if (d.norm() > 1e-6) latency_pairs[role_index(role)].kinect.emplace_back(t, d.normalized());
+          }
+        if (events_.default_pose && events_.default_pose->contains(t)) {
+          using kinect_v2::JointType;
+          const std::array<std::size_t, 4> joints{
+              kinect_v2::index(JointType::ShoulderRight), kinect_v2::index(JointType::ShoulderLeft),
+              kinect_v2::index(JointType::HipRight), kinect_v2::index(JointType::HipLeft)};
+          if (std::all_of(joints.begin(), joints.end(),
+                          [&](std::size_t j) { return k->joints[j].tracking_state == 2; }))
+            heading_frames.push_back(
+                {position(joints[0]), position(joints[1]), position(joints[2]), position(joints[3])});
+        }
         if (tracked.size() >= options_.bone_length_frames) return true;
         std::vector<std::optional<Vector3>> frame(kinect_v2::joint_count);
         for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
-          if (k->joints[j].tracking_state == 2)
-            frame[j] =
-                Vector3(k->joints[j].position_m[0], k->joints[j].position_m[1], k->joints[j].position_m[2]);
+          if (k->joints[j].tracking_state == 2) frame[j] = position(j);
         tracked.push_back(std::move(frame));
       }
       if (record.stream->kind != io::SessionStreamKind::events) {
@@ -408,109 +519,254 @@ class Replay {
     bone_lengths_ = estimate_bone_lengths(skeleton_, tracked);
     apply_bone_lengths(skeleton_, bone_lengths_);
 
+    // The default pose's heading: the Kinect's, cross-checked with the event's.
+    kinect_heading_ = heading_of(heading_frames);
+    Quaterniond world_q_rest_pose = events_.world_q_rest_pose;
+    if (events_.has_world_q_rest_pose) {
+      const Vector3 x = events_.world_q_rest_pose * Vector3::UnitX();
+      event_heading_ = std::atan2(-x.z(), x.x());
+    }
+    if (events_.default_pose && use_poses()) {
+      const auto kinect_rotation = [&] {
+        return Quaterniond(Eigen::AngleAxisd(*kinect_heading_, Vector3::UnitY()));
+      };
+      if (!kinect_heading_ && !event_heading_) {
+        diagnose(
+            "kinect", "heading", "doubtful", NAN, NAN,
+            "default pose: neither the event nor the Kinect (shoulders and hips Tracked) gives a heading; "
+            "the skeleton's rest pose (facing the Kinect) is used");
+      } else if (!event_heading_) {
+        world_q_rest_pose = kinect_rotation();
+        diagnose("kinect", "heading", "doubtful", presentpostures::detail::degrees(*kinect_heading_), NAN,
+                 "default pose: the event has no world_q_rest_pose_wxyz; the Kinect's heading (" +
+                     std::to_string(presentpostures::detail::degrees(*kinect_heading_)) + " deg) is used");
+      } else if (kinect_heading_) {
+        const double difference = presentpostures::detail::degrees(
+            std::abs(std::remainder(*kinect_heading_ - *event_heading_, 2 * M_PI)));
+        if (difference > options_.max_heading_disagreement_deg) {
+          world_q_rest_pose = kinect_rotation();
+          diagnose("kinect", "heading", "doubtful", difference, options_.max_heading_disagreement_deg,
+                   "default pose: the event's heading (" +
+                       std::to_string(presentpostures::detail::degrees(*event_heading_)) +
+                       " deg) and the Kinect's (" +
+                       std::to_string(presentpostures::detail::degrees(*kinect_heading_)) +
+                       " deg) differ by " + std::to_string(difference) + " deg > limit " +
+                       std::to_string(options_.max_heading_disagreement_deg) + " deg; the Kinect's is used");
+        }
+      }
+    }
+    rest_pose_in_use_ = world_q_rest_pose;
+
+    const std::size_t diagnostics_before_auto = diagnostics_.size();
     CalibrationOptionsd calibration = options_.calibration;
     if (events_.world_q_sensor_aligned) calibration.world_q_sensor_aligned = *events_.world_q_sensor_aligned;
     for (auto& channel : watches_) {
       if (!channel.role) continue;
       const std::size_t bone = watch_bone(*channel.role);
       if (!use_poses()) {
-        channel.automatic = auto_calibrate_watch(auto_watch[channel.stream_id], auto_kinect[bone]);
-        if (channel.automatic->sensor) channel.sensor = channel.automatic->sensor;
+        auto_calibrate_checked(channel, auto_watch[channel.stream_id], auto_kinect[bone]);
         continue;
       }
       const auto& [alignment, pose] = windows[channel.stream_id];
       channel.coordinate = estimate_coordinate_offset(alignment, calibration);
-      if (!channel.coordinate) continue;
-      const Quaterniond world_q_bone_default =
-          events_.world_q_rest_pose * skeleton_.bone(bone).world_q_bone_rest;
+      if (!channel.coordinate) {
+        diagnose(channel.identity, "coordinate_offset", "refused", channel.coordinate.quality.max_spread_deg,
+                 calibration.max_spread_deg, channel.coordinate.refusal);
+        continue;
+      }
+      const Quaterniond world_q_bone_default = world_q_rest_pose * skeleton_.bone(bone).world_q_bone_rest;
       channel.bone =
           estimate_bone_offset(*channel.coordinate.offset, pose, world_q_bone_default, calibration);
-      if (channel.bone) channel.sensor = CalibratedSensord(*channel.coordinate.offset, *channel.bone.offset);
+      if (channel.bone)
+        channel.sensor = CalibratedSensord(*channel.coordinate.offset, *channel.bone.offset);
+      else
+        diagnose(channel.identity, "bone_offset", "refused", channel.bone.quality.max_spread_deg,
+                 calibration.max_spread_deg, channel.bone.refusal);
     }
+    // The Kinect's delay after the watches (latency.hpp), subtracted from every
+    // Kinect time from here on: from the calibrated watches' bone directions,
+    // else from the angular speeds alone. Automatic calibration is solved
+    // again with the shifted Kinect times.
+    if (options_.kinect_latency) {
+      kinect_shift_ = *options_.kinect_latency;
+    } else if (estimate_latency) {
+      const auto by_time = [](const auto& x, const auto& y) { return x.first < y.first; };
+      std::vector<LatencyPair<double>> speed_bones;
+      std::vector<DirectionPair<double>> direction_bones;
+      for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
+        auto& pair = latency_pairs[static_cast<std::size_t>(role_index(role))];
+        std::sort(pair.watch.begin(), pair.watch.end(), by_time);
+        std::sort(pair.kinect.begin(), pair.kinect.end(), by_time);
+        if (pair.watch.empty() || pair.kinect.empty()) continue;
+        const auto channel = std::find_if(watches_.begin(), watches_.end(),
+                                          [&](const WatchChannel& w) { return w.role == role && w.sensor; });
+        if (channel != watches_.end()) {
+          DirectionPair<double> directions;
+          directions.kinect = pair.kinect;
+          for (const auto& [t, q] : pair.watch)
+            directions.watch.emplace_back(t, channel->sensor->world_q_bone(q) * Vector3::UnitY());
+          direction_bones.push_back(std::move(directions));
+        }
+        speed_bones.push_back(std::move(pair));
+      }
+      latency_method_ = direction_bones.empty() ? "angular_speed" : "bone_direction";
+      latency_ = direction_bones.empty() ? estimate_kinect_latency(speed_bones, options_.latency)
+                                         : estimate_kinect_latency(direction_bones, options_.latency);
+      if (latency_.delay)
+        kinect_shift_ = *latency_.delay;
+      else
+        diagnose("kinect", "latency", "refused", static_cast<double>(latency_.pairs),
+                 static_cast<double>(options_.latency.min_pairs),
+                 latency_.reason + "; Kinect times are not shifted");
+    }
+    if (kinect_shift_.count() != 0 && !use_poses()) {
+      for (auto& [bone, samples] : auto_kinect)
+        for (auto& sample : samples) sample.first -= kinect_shift_;
+      diagnostics_.resize(diagnostics_before_auto);
+      for (auto& channel : watches_) {
+        if (!channel.role) continue;
+        channel.sensor.reset();
+        channel.automatic.reset();
+        channel.automatic_split_deg.reset();
+        auto_calibrate_checked(channel, auto_watch[channel.stream_id],
+                               auto_kinect[watch_bone(*channel.role)]);
+      }
+    }
+    for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch})
+      if (std::none_of(watches_.begin(), watches_.end(),
+                       [&](const WatchChannel& w) { return w.role == role; }))
+        diagnose(to_string(role), "bone_assignment", "refused", NAN, NAN,
+                 std::string("no watch is assigned the role ") + to_string(role));
+  }
+
+  /// auto_calibrate_watch, then its own checks: the residual, and the two
+  /// halves of its pairs solved alone must agree (a window that holds time
+  /// off the bone gives halves that do not).
+  void auto_calibrate_checked(WatchChannel& channel, std::vector<std::pair<Nanoseconds, Quaterniond>>& watch,
+                              const std::vector<std::pair<Nanoseconds, Quaterniond>>& kinect) {
+    std::vector<Quaterniond> reference, sensor;
+    auto_calibration_pairs(watch, kinect, reference, sensor);
+    channel.automatic = auto_calibrate(reference, sensor, options_.auto_calibration);
+    auto& estimate = *channel.automatic;
+    if (!estimate.sensor) {
+      diagnose(channel.identity, "auto_calibration", "refused", static_cast<double>(reference.size()), NAN,
+               "automatic calibration: " + estimate.refusal);
+      return;
+    }
+    const double residual = presentpostures::detail::degrees(estimate.quality.residual.rms_rad);
+    if (!(residual <= options_.auto_max_residual_deg)) {
+      estimate.refusal = "residual RMS " + std::to_string(residual) + " deg > limit " +
+                         std::to_string(options_.auto_max_residual_deg) + " deg";
+      diagnose(channel.identity, "auto_calibration", "refused", residual, options_.auto_max_residual_deg,
+               "automatic calibration: " + estimate.refusal);
+      estimate.sensor.reset();
+      return;
+    }
+    const std::size_t half = reference.size() / 2;
+    const auto first = auto_calibrate(std::vector<Quaterniond>(reference.begin(), reference.begin() + half),
+                                      std::vector<Quaterniond>(sensor.begin(), sensor.begin() + half),
+                                      options_.auto_calibration);
+    const auto second = auto_calibrate(std::vector<Quaterniond>(reference.begin() + half, reference.end()),
+                                       std::vector<Quaterniond>(sensor.begin() + half, sensor.end()),
+                                       options_.auto_calibration);
+    if (first.sensor && second.sensor) {
+      const double split = presentpostures::detail::degrees(
+          angular_distance(first.sensor->world_q_earth(), second.sensor->world_q_earth()));
+      channel.automatic_split_deg = split;
+      if (split > options_.auto_max_split_deg) {
+        estimate.refusal = "the halves of the window give coordinate offsets " + std::to_string(split) +
+                           " deg apart > limit " + std::to_string(options_.auto_max_split_deg) + " deg";
+        diagnose(channel.identity, "auto_calibration", "refused", split, options_.auto_max_split_deg,
+                 "automatic calibration: " + estimate.refusal);
+        estimate.sensor.reset();
+        return;
+      }
+    } else {
+      diagnose(channel.identity, "auto_calibration", "doubtful", NAN, options_.auto_max_split_deg,
+               "automatic calibration: a half of the window alone was refused (" +
+                   (first.sensor ? second.refusal : first.refusal) + "), so the answer is not cross-checked");
+    }
+    channel.sensor = estimate.sensor;
   }
 
   /// Pairs each tracked Kinect bone sample with the watch slerped to its
-  /// time (bracketing samples at most 50 ms apart) and solves eq. 1 for both
-  /// offsets (auto_calibration.hpp).
-  AutoCalibrationEstimate<double> auto_calibrate_watch(
-      std::vector<std::pair<Nanoseconds, Quaterniond>>& watch,
-      const std::vector<std::pair<Nanoseconds, Quaterniond>>& kinect) const {
+  /// time (bracketing samples at most 50 ms apart) while the watch turns at
+  /// least auto_min_speed, at most auto_calibration_pairs evenly spaced, in time order.
+  void auto_calibration_pairs(std::vector<std::pair<Nanoseconds, Quaterniond>>& watch,
+                              const std::vector<std::pair<Nanoseconds, Quaterniond>>& kinect,
+                              std::vector<Quaterniond>& reference, std::vector<Quaterniond>& sensor) const {
     std::sort(watch.begin(), watch.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    const Nanoseconds half_baseline = std::chrono::milliseconds(250);
     std::vector<Quaterniond> world_q_bone, earth_q_sensor;
     for (const auto& [t, q] : kinect) {
-      const auto after =
-          std::lower_bound(watch.begin(), watch.end(), t,
-                           [](const auto& sample, Nanoseconds time) { return sample.first < time; });
-      if (after == watch.end() || after == watch.begin()) continue;
-      const auto before = std::prev(after);
-      const Nanoseconds span = after->first - before->first;
-      if (span > std::chrono::milliseconds(50) || span.count() <= 0) continue;
-      const double s = static_cast<double>((t - before->first).count()) / static_cast<double>(span.count());
+      const auto now =
+          presentpostures::detail::orientation_at(watch, t, Nanoseconds(std::chrono::milliseconds(50)));
+      if (!now) continue;
+      const auto before = presentpostures::detail::orientation_at(
+          watch, t - half_baseline, Nanoseconds(std::chrono::milliseconds(100)));
+      const auto after = presentpostures::detail::orientation_at(watch, t + half_baseline,
+                                                                 Nanoseconds(std::chrono::milliseconds(100)));
+      if (!before || !after) continue;
+      const double speed =
+          angular_distance(*before, *after) / (2 * 1e-9 * static_cast<double>(half_baseline.count()));
+      if (!(speed >= options_.auto_min_speed)) continue;
       world_q_bone.push_back(q);
-      earth_q_sensor.push_back(slerp(before->second, after->second, s));
+      earth_q_sensor.push_back(*now);
     }
     const std::size_t pairs =
         std::min(world_q_bone.size(), std::max<std::size_t>(1, options_.auto_calibration_pairs));
-    std::vector<Quaterniond> reference, sensor;
     for (std::size_t i = 0; i < pairs; ++i) {
       const std::size_t k = i * world_q_bone.size() / pairs;
       reference.push_back(world_q_bone[k]);
       sensor.push_back(earth_q_sensor[k]);
     }
-    return auto_calibrate(reference, sensor, options_.auto_calibration);
   }
 
-  /// The channel index of a watch role in the resampler: 25 wrist, 26 arm.
-  static std::size_t watch_channel_index(OrientationSource role) {
-    return role == OrientationSource::wrist_watch ? kinect_v2::joint_count : kinect_v2::joint_count + 1;
-  }
-
+  /// Pass 3 is the online pipeline (pipeline/live.hpp) fed from the log,
+  /// with the offline refinement of passes 1 and 2 installed: every clock's
+  /// final fit, the calibration, the presenter and its bone lengths, and
+  /// where the calibration windows end (the fused corrections learn after).
   void frames_pass(const FrameSink& sink) {
-    // Channels: 25 Kinect joints, the two watch roles, and in a watch-only session every watch as it is.
-    const std::size_t raw_watch_channel = kinect_v2::joint_count + 2;
-    const std::size_t channel_count = raw_watch_channel + (watch_only() ? watches_.size() : 0);
-    typename StreamingResampler<double>::Options resampler_options;
-    resampler_options.gap = options_.gap;
-    resampler_options.first_frame = first_frame_;
-    StreamingResampler<double> resampler(*grid_, channel_count, resampler_options);
-    // A channel that gets no sample holds every frame back until max_pending_frames
-    // (65536 frames, about 60 MB): close those now (leaves have no orientation of their own).
-    for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
-      if (!kinect_.presenter || kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))) resampler.close(j);
-    for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch})
-      if (std::none_of(watches_.begin(), watches_.end(),
-                       [&](const WatchChannel& w) { return w.role == role && w.sensor; }))
-        resampler.close(watch_channel_index(role));
-
-    std::map<std::uint32_t, ClockEstimator> replayed;
-    ClockEstimator kinect_replayed(kinect_.clock.options());
-    // XDF interleaves streams chunk by chunk, so only each stream is in
-    // (receive) order: every channel has its own reorder buffer and horizon.
-    using OrientationQueue =
-        std::priority_queue<detail::TimeOrdered<Quaterniond>, std::vector<detail::TimeOrdered<Quaterniond>>,
-                            std::greater<>>;
-    std::vector<OrientationQueue> orientation_queue(channel_count);
-    std::vector<Nanoseconds> channel_newest(channel_count,
-                                            Nanoseconds(std::numeric_limits<std::int64_t>::min()));
-    std::vector<Nanoseconds> channel_last = channel_newest;
-    std::priority_queue<detail::TimeOrdered<detail::KinectPositions>,
-                        std::vector<detail::TimeOrdered<detail::KinectPositions>>, std::greater<>>
-        position_queue;
-    Nanoseconds position_newest{std::numeric_limits<std::int64_t>::min()};
-    std::deque<detail::KinectPositions> positions;  // in time order, for interpolation
-    std::uint64_t sequence = 0;
-    std::int64_t next_frame = first_frame_;
-    const std::int64_t end_frame = first_frame_ + frame_count_;
+    LiveOptions live_options;
+    live_options.frame = frame_;
+    live_options.first_frame = first_frame_;
+    // A log interleaves its streams chunk by chunk, not in arrival order, so
+    // frames wait for every channel as long as the streaming resampler did
+    // (65536 frames), and each channel's reordered packets are put in order
+    // within the reorder horizon; nothing is held.
+    live_options.max_latency = frame_ * 65536;
+    live_options.min_latency = options_.reorder_horizon;
+    live_options.body_timeout = live_options.max_latency;  // the presenter is pinned, never forgotten
+    live_options.max_hold = Nanoseconds(0);
+    live_options.watch_max_gap = options_.gap.max_gap;
+    live_options.kinect_max_gap = options_.kinect_max_gap;
+    live_options.setups = options_.setups;
+    live_options.fusion = options_.fusion;
+    live_options.kinect_mode = options_.kinect_mode;
+    live_options.clock_model = options_.clock_model;
+    live_options.skeleton = skeleton_;
+    live_options.kinect_delay = kinect_shift_;
+    LivePipeline live(live_options);
+    live.set_dominant(events_.dominant);
+    if (kinect_.presenter) live.set_presenter(*kinect_.presenter);
+    live.set_kinect_clock(kinect_.clock);
+    for (const auto& window : {events_.alignment, events_.default_pose})
+      if (window) live.hold_learning_until(window->end);
+    // The watches that take part: each calibrated watch on its bone, or in a
+    // watch-only session every watch (registered in watches_ order, the frames' order).
+    std::vector<bool> used(watches_.size(), false);
+    for (std::size_t w = 0; w < watches_.size(); ++w) {
+      const WatchChannel& channel = watches_[w];
+      used[w] = watch_only() || (channel.role && channel.sensor);
+      if (!used[w]) continue;
+      live.set_watch_clock(channel.identity, channel.clock);
+      if (channel.role && channel.sensor) {
+        live.set_calibration(channel.identity, *channel.sensor);
+        live.assign_role(channel.identity, channel.role);
+      }
+    }
 
     const std::size_t setups = options_.setups.size();
-    std::vector<SetupModeld> models;
-    models.reserve(setups);  // FusedArm keeps a reference to its model's skeleton
-    std::vector<std::optional<FusedArm>> fused(setups);
-    for (std::size_t s = 0; s < setups; ++s) {
-      models.emplace_back(skeleton_, options_.setups[s], events_.dominant, options_.kinect_mode);
-      if (options_.setups[s] == Setup::fused)
-        fused[s].emplace(models[s].skeleton(), events_.dominant, options_.fusion);
-    }
     const bool table = events_.board && events_.pattern;
     std::vector<std::vector<StreamingShapeMetrics<double, 2>>> table_accumulators(setups);
     std::vector<std::size_t> window_shape;  // per shape window: its shape's index in the pattern
@@ -521,28 +777,27 @@ class Replay {
         const auto truth = std::make_shared<const NearestNeighbourIndex<double, 2>>(shape.board_points);
         for (auto& accumulators : table_accumulators) accumulators.emplace_back(truth);
       }
+      std::map<BoardShapeId, std::size_t> unlisted;
       for (const auto& w : events_.shape_windows) {
         const auto it =
             std::find_if(shapes.begin(), shapes.end(), [&](const auto& s) { return s.id == w.shape; });
-        PRESENTPOSTURES_ASSERT(it != shapes.end(), "Replay: shape window not in the pattern");
+        if (it == shapes.end()) ++unlisted[w.shape];
+        // An index past the shapes marks a window of a shape the board does not list.
         window_shape.push_back(static_cast<std::size_t>(it - shapes.begin()));
       }
+      for (const auto& [shape, count] : unlisted)
+        diagnose("board", "shape", "refused", static_cast<double>(count), NAN,
+                 std::to_string(count) + " shape windows of '" + to_string(shape) +
+                     "', a shape the board event does not list, are left out of Table I");
       in_shape.resize(shapes.size());
     }
     missing_.assign(setups, {});
-    std::vector<std::optional<kinect_v2::BodyPose<double>>> last_body(setups);
+    const std::size_t wrist = kinect_v2::index(kinect_v2::wrist(events_.dominant));
+    std::int64_t next_frame = first_frame_;
+    const std::int64_t end_frame = first_frame_ + frame_count_;
     ReplayFrame out;
     out.trace.resize(setups);
     out.body.resize(setups);
-    SetupFrame<double> setup_frame(kinect_v2::joint_count);
-    Frame<double> frame;
-    const std::size_t wrist = kinect_v2::index(kinect_v2::wrist(events_.dominant));
-    std::array<kinect_v2::TrackingState, kinect_v2::joint_count> states{};
-    // In the calibration windows a watch lies on the table or is being strapped
-    // on: the fused corrections learn only after them, whatever the calibration mode.
-    Nanoseconds watches_worn_from{std::numeric_limits<std::int64_t>::min()};
-    for (const auto& window : {events_.alignment, events_.default_pose})
-      if (window) watches_worn_from = std::max(watches_worn_from, window->end);
 
     // As board_metrics_by_windows: a point counts once for each shape with a window [begin, end) around it.
     const auto find_shapes = [&](Nanoseconds t) {
@@ -550,56 +805,17 @@ class Replay {
       std::fill(in_shape.begin(), in_shape.end(), false);
       for (std::size_t w = 0; w < events_.shape_windows.size(); ++w)
         if (t >= events_.shape_windows[w].begin && t < events_.shape_windows[w].end) {
+          if (window_shape[w] >= in_shape.size()) continue;
           in_shape[window_shape[w]] = true;
           any = true;
         }
       return any;
     };
-
-    const auto emit = [&](const Frame<double>& f) {
-      // Kinect positions: drop frames no longer needed, interpolate.
-      while (positions.size() >= 2 && positions[1].time <= f.time) positions.pop_front();
-      for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) setup_frame.kinect_position[j].reset();
-      states.fill(kinect_v2::TrackingState::NotTracked);
-      if (positions.size() >= 2 && positions[0].time <= f.time && f.time <= positions[1].time &&
-          positions[1].time - positions[0].time <= options_.kinect_max_gap) {
-        const double s =
-            static_cast<double>((f.time - positions[0].time).count()) /
-            static_cast<double>(std::max<std::int64_t>(1, (positions[1].time - positions[0].time).count()));
-        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-          setup_frame.kinect_position[j] = (1 - s) * positions[0].position[j] + s * positions[1].position[j];
-          states[j] = std::min(positions[0].state[j], positions[1].state[j]);
-        }
-      } else if (!positions.empty() && positions[0].time == f.time) {
-        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-          setup_frame.kinect_position[j] = positions[0].position[j];
-          states[j] = positions[0].state[j];
-        }
-      }
-      for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
-        setup_frame.orientation(OrientationSource::kinect, j) =
-            f.status[j] == FrameStatus::valid ? std::optional<Quaterniond>(f.q[j]) : std::nullopt;
-      for (const OrientationSource role : {OrientationSource::wrist_watch, OrientationSource::arm_watch}) {
-        const std::size_t c = watch_channel_index(role);
-        const std::size_t bone =
-            kinect_v2::index(role == OrientationSource::wrist_watch ? kinect_v2::wrist(events_.dominant)
-                                                                    : kinect_v2::elbow(events_.dominant));
-        setup_frame.orientation(role, bone) =
-            f.status[c] == FrameStatus::valid ? std::optional<Quaterniond>(f.q[c]) : std::nullopt;
-      }
-      out.index = f.index;
-      out.time = f.time;
-      out.watch_orientation.resize(channel_count - raw_watch_channel);
-      for (std::size_t w = 0; w < out.watch_orientation.size(); ++w)
-        out.watch_orientation[w] = f.status[raw_watch_channel + w] == FrameStatus::valid
-                                       ? std::optional<Quaterniond>(f.q[raw_watch_channel + w])
-                                       : std::nullopt;
-      out.wrist_state = states[wrist];
-      const bool keep = table && find_shapes(f.time);
-      const bool watches_worn = f.time > watches_worn_from;
+    const auto emit = [&](std::int64_t k) {
+      out.index = k;
+      out.time = grid_->time(k);
+      const bool keep = table && find_shapes(out.time);
       for (std::size_t s = 0; s < setups; ++s) {
-        out.trace[s] = fused[s] ? fused[s]->update(f.time, setup_frame, states, watches_worn)
-                                : models[s].trace(setup_frame);
         if (!out.trace[s].position)
           ++missing_[s][out.trace[s].problem == TraceProblem::anchor_position_missing
                             ? "kinect_position_missing"
@@ -609,101 +825,78 @@ class Replay {
           for (std::size_t shape = 0; shape < in_shape.size(); ++shape)
             if (in_shape[shape]) table_accumulators[s][shape].add(board_point);
         }
-        out.body[s] = body_pose(models[s], setup_frame, last_body[s]);
-        if (fused[s] && out.body[s] && out.trace[s].position) {
-          out.body[s]->world_q_bone[fused[s]->upper_arm_bone()] = fused[s]->upper_arm();
-          out.body[s]->world_q_bone[fused[s]->forearm_bone()] = fused[s]->forearm();
-        }
-        last_body[s] = out.body[s];
       }
       sink(out);
     };
-
-    const auto release = [&](std::size_t c, Nanoseconds until) {
-      auto& queue = orientation_queue[c];
-      while (!queue.empty() && queue.top().time < until) {
-        const auto& item = queue.top();
-        if (item.time <= channel_last[c])
-          ++late_samples_;  // later than the reorder horizon, or a repeated time
-        else if (resampler.push(c, item.time, item.value) == SampleStatus::accepted)
-          channel_last[c] = item.time;
-        queue.pop();
-      }
+    // A grid frame no channel had anything for: no trace, the body as it was.
+    const auto emit_empty = [&](std::int64_t k) {
+      for (std::size_t s = 0; s < setups; ++s)
+        out.trace[s] = {std::nullopt, no_parent, TraceProblem::anchor_position_missing, no_parent};
+      out.wrist_state = kinect_v2::TrackingState::NotTracked;
+      out.watch_orientation.assign(watch_only() ? watches_.size() : 0, std::nullopt);
+      emit(k);
     };
-    const auto add_orientation = [&](std::size_t c, Nanoseconds t, const Quaterniond& q) {
-      orientation_queue[c].push({t, sequence++, q});
-      channel_newest[c] = std::max(channel_newest[c], t);
-      release(c, channel_newest[c] - options_.reorder_horizon);
-    };
-    const auto release_positions = [&](Nanoseconds until) {
-      while (!position_queue.empty() && position_queue.top().time < until) {
-        if (positions.empty() || position_queue.top().time > positions.back().time)
-          positions.push_back(position_queue.top().value);
-        position_queue.pop();
-      }
-    };
+    LiveFrame frame;
     const auto pull_frames = [&] {
-      // A frame is emitted once the Kinect positions around it are known too.
-      while (next_frame < end_frame &&
-             (watch_only() || (!positions.empty() && positions.back().time > grid_->time(next_frame))) &&
-             resampler.pull(frame)) {
-        emit(frame);
-        ++next_frame;
+      while (live.pull(frame)) {
+        if (frame.index >= end_frame) continue;
+        for (; next_frame < frame.index; ++next_frame) emit_empty(next_frame);
+        for (std::size_t s = 0; s < setups; ++s) {
+          out.trace[s] = frame.setups[s].wrist;
+          out.body[s] = std::move(frame.setups[s].body);
+        }
+        out.wrist_state = frame.presenter ? frame.joint_state[wrist] : kinect_v2::TrackingState::NotTracked;
+        out.watch_orientation.clear();
+        if (watch_only())
+          for (const auto& watch : frame.watches) out.watch_orientation.push_back(watch.earth_q_sensor);
+        emit(next_frame++);
       }
     };
 
     stream([&](const io::SessionRecord& record) {
       if (const auto* w = std::get_if<io::WatchSample>(&record.data)) {
-        WatchChannel& channel = watch(*record.stream);
-        auto [it, fresh] = replayed.try_emplace(channel.stream_id, channel.clock.options());
-        const Nanoseconds t = watch_common(channel, it->second, *w);
-        const auto q = safe_normalized(from_wxyz<double>(w->wxyz[0], w->wxyz[1], w->wxyz[2], w->wxyz[3]));
-        if (q && watch_only())
-          add_orientation(raw_watch_channel + static_cast<std::size_t>(&channel - watches_.data()), t, *q);
-        if (!channel.role || !channel.sensor) return true;
-        if (!q) {
-          ++late_samples_;
-          return true;
-        }
-        add_orientation(watch_channel_index(*channel.role), t, channel.sensor->world_q_bone(*q));
+        const WatchChannel& channel = watch(*record.stream);
+        if (!used[static_cast<std::size_t>(&channel - watches_.data())]) return true;
+        live.push_watch(channel.identity, w->receive_time, w->timestamp_ms,
+                        from_wxyz<double>(w->wxyz[0], w->wxyz[1], w->wxyz[2], w->wxyz[3]));
       } else if (const auto* k = std::get_if<io::KinectBodySample>(&record.data)) {
         if (!kinect_.presenter || k->tracking_id != *kinect_.presenter) return true;
-        const Nanoseconds ticks = from_kinect_ticks(k->relative_time_ticks);
-        const PacketResult result = kinect_replayed.add(k->receive_time, ticks);
-        const Nanoseconds t = kinect_.clock.to_common(result.segment, ticks, options_.clock_model);
-        detail::KinectPositions p;
-        p.time = t;
-        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-          const auto& joint = k->joints[j];
-          p.position[j] = Vector3(joint.position_m[0], joint.position_m[1], joint.position_m[2]);
-          p.state[j] = static_cast<kinect_v2::TrackingState>(joint.tracking_state);
-          if (kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))) continue;
-          const auto q = safe_normalized(from_wxyz(joint.orientation_wxyz[0], joint.orientation_wxyz[1],
-                                                   joint.orientation_wxyz[2], joint.orientation_wxyz[3]));
-          if (q) add_orientation(j, t, *q);
-        }
-        position_queue.push({t, sequence++, p});
-        position_newest = std::max(position_newest, t);
-        release_positions(position_newest - options_.reorder_horizon);
+        live.push_body(k->receive_time, from_kinect_ticks(k->relative_time_ticks), detail::to_body(*k));
       }
       pull_frames();
       return true;
     });
-    const Nanoseconds everything(std::numeric_limits<std::int64_t>::max());
-    for (std::size_t c = 0; c < channel_count; ++c) release(c, everything);
-    release_positions(everything);
-    resampler.close_all();
-    while (next_frame < end_frame && resampler.pull(frame)) {
-      emit(frame);
-      ++next_frame;
-    }
+    live.finish();
+    pull_frames();
     // Frames the channels never determined (the grid outlasts every sample) are still emitted, empty.
-    for (; next_frame < end_frame; ++next_frame) {
-      frame.index = next_frame;
-      frame.time = grid_->time(next_frame);
-      frame.q.assign(channel_count, Quaterniond(NAN, NAN, NAN, NAN));
-      frame.status.assign(channel_count, FrameStatus::after_last);
-      emit(frame);
+    for (; next_frame < end_frame; ++next_frame) emit_empty(next_frame);
+    late_samples_ = live.counters().late + live.counters().duplicate + live.counters().invalid;
+    // Setups left without a trace, or silently reduced, are said so.
+    const auto calibrated = [&](OrientationSource role) {
+      return std::any_of(watches_.begin(), watches_.end(),
+                         [&](const WatchChannel& w) { return w.role == role && w.sensor; });
+    };
+    for (std::size_t s = 0; s < setups; ++s) {
+      std::uint64_t without = 0;
+      std::string why;
+      for (const auto& [reason, count] : missing_[s]) {
+        without += count;
+        why += (why.empty() ? "" : ", ") + reason + " " + std::to_string(count);
+      }
+      const std::string name = to_string(options_.setups[s]);
+      if (frame_count_ > 0 && without >= static_cast<std::uint64_t>(frame_count_)) {
+        std::string cause;
+        if ((options_.setups[s] == Setup::KW || options_.setups[s] == Setup::KWA) &&
+            !calibrated(OrientationSource::wrist_watch))
+          cause = "; the wrist watch is not calibrated";
+        if (options_.setups[s] == Setup::KWA && !calibrated(OrientationSource::arm_watch))
+          cause += "; the arm watch is not calibrated";
+        diagnose(name, "setup", "refused", 0, NAN, "setup " + name + " has no trace (" + why + ")" + cause);
+      }
+      if (options_.setups[s] == Setup::fused && !calibrated(OrientationSource::wrist_watch) &&
+          !calibrated(OrientationSource::arm_watch))
+        diagnose(name, "setup", "doubtful", 0, NAN,
+                 "setup fused has no calibrated watch: it is the Kinect alone");
     }
     table_.assign(setups, {});
     for (std::size_t s = 0; s < setups; ++s)
@@ -711,32 +904,6 @@ class Replay {
         table_[s].push_back(
             {events_.pattern->shapes[shape].id,
              {table_accumulators[s][shape].trace_points(), table_accumulators[s][shape].metrics()}});
-  }
-
-  /// The whole body of a setup: each bone from its source, else from the
-  /// Kinect; leaves (no orientation of their own) follow their parent; a
-  /// bone with nothing keeps the previous frame's orientation.
-  std::optional<kinect_v2::BodyPose<double>> body_pose(
-      const SetupModeld& model, const SetupFrame<double>& frame,
-      const std::optional<kinect_v2::BodyPose<double>>& previous) const {
-    const std::size_t root = kinect_v2::index(kinect_v2::JointType::SpineBase);
-    if (!frame.kinect_position[root] && !previous) return std::nullopt;
-    kinect_v2::BodyPose<double> pose;
-    pose.root_position = frame.kinect_position[root] ? *frame.kinect_position[root] : previous->root_position;
-    pose.world_q_bone.resize(kinect_v2::joint_count);
-    const auto resolved = model.orientations(frame);
-    for (const std::size_t b : skeleton_.evaluation_order()) {
-      std::optional<Quaterniond> q = resolved[b];
-      if (!q) q = frame.orientation(OrientationSource::kinect, b);
-      if (!q && kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(b)) &&
-          skeleton_.bone(b).parent != no_parent)
-        q = pose.world_q_bone[skeleton_.bone(b).parent];
-      if (!q && previous) q = previous->world_q_bone[b];
-      if (!q) return std::nullopt;
-      pose.world_q_bone[b] = *q;
-      pose.derived[b] = !resolved[b].has_value();
-    }
-    return pose;
   }
 
   std::string path_;
@@ -755,6 +922,12 @@ class Replay {
   std::uint64_t late_samples_ = 0;
   std::vector<std::vector<std::pair<BoardShapeId, TableEntry>>> table_;
   std::vector<std::map<std::string, std::uint64_t>> missing_;
+  LatencyEstimate<double> latency_;
+  Nanoseconds kinect_shift_{0};
+  std::string latency_method_ = "none";
+  std::optional<double> kinect_heading_, event_heading_;
+  Quaterniond rest_pose_in_use_ = Quaterniond::Identity();
+  std::vector<CalibrationDiagnostic> diagnostics_;
 };
 
 }  // namespace presentpostures::pipeline
