@@ -75,7 +75,7 @@ configure_package_config_file(cmake/presentposturesConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/presentposturesConfig.cmake
   INSTALL_DESTINATION ${PRESENTPOSTURES_CMAKE_DIR})
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/presentposturesConfigVersion.cmake
-  COMPATIBILITY SameMajorVersion ARCH_INDEPENDENT)
+  COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)  # the 0.x rule in version.hpp
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/presentposturesConfig.cmake
               ${CMAKE_CURRENT_BINARY_DIR}/presentposturesConfigVersion.cmake
         DESTINATION ${PRESENTPOSTURES_CMAKE_DIR})

@@ -142,6 +142,30 @@ struct AutoCalibrationQuality {
   CalibrationResidual<Scalar> residual;  ///< residual of the returned offsets
 };
 
+/// Why auto_calibrate refused.
+enum class AutoCalibrationRefusal : std::uint8_t {
+  none,
+  bad_weight,          ///< a weight is negative or not finite
+  bad_reference,       ///< a used reference quaternion is zero, NaN or infinite
+  bad_sensor,          ///< a used sensor quaternion is zero, NaN or infinite
+  too_few_samples,     ///< fewer than AutoCalibrationOptions::min_samples with positive weight
+  too_little_motion,   ///< the watch turned less than min_motion_rad
+  single_axis_motion,  ///< axis spread below min_axis_spread
+};
+
+inline const char* to_string(AutoCalibrationRefusal reason) {
+  switch (reason) {
+    case AutoCalibrationRefusal::none: return "none";
+    case AutoCalibrationRefusal::bad_weight: return "weight negative or not finite";
+    case AutoCalibrationRefusal::bad_reference: return "unusable reference orientation";
+    case AutoCalibrationRefusal::bad_sensor: return "unusable sensor orientation";
+    case AutoCalibrationRefusal::too_few_samples: return "too few samples";
+    case AutoCalibrationRefusal::too_little_motion: return "too little motion";
+    case AutoCalibrationRefusal::single_axis_motion: return "motion about a single axis";
+  }
+  return "unknown";
+}
+
 /// The result of auto_calibrate: the calibrated sensor, or the reason it was
 /// refused. Quality fields are filled as far as the solve got.
 template <class Scalar>
@@ -149,7 +173,8 @@ struct AutoCalibrationEstimate {
   /// world_q_earth and sensor_q_bone, both unit with w >= 0; empty when refused.
   std::optional<CalibratedSensor<Scalar>> sensor;
   AutoCalibrationQuality<Scalar> quality;
-  std::string refusal;  ///< why sensor is empty; empty when it is not
+  std::string refusal;  ///< why sensor is empty, for people; empty when it is not
+  AutoCalibrationRefusal reason = AutoCalibrationRefusal::none;  ///< why sensor is empty, for code
 
   explicit operator bool() const { return sensor.has_value(); }
 };
@@ -248,7 +273,7 @@ Eigen::Matrix<Scalar, 3, 3> skew(const Vector3<Scalar>& v) {
 /// Gauss-Newton normal equations below), by Cholesky; nullopt when a pivot is
 /// not positive or not finite (the samples do not determine every parameter)
 /// or x is not finite. Written out because Eigen's LDLT for each fixed size and Scalar
-/// cost seconds of compile time in every translation unit (README, "Build time").
+/// cost seconds of compile time in every translation unit (docs/measurements.md, "Build time").
 template <class Scalar, int N>
 std::optional<Eigen::Matrix<Scalar, N, 1>> solve_positive_definite(Eigen::Matrix<Scalar, N, N> normal,
                                                                    Eigen::Matrix<Scalar, N, 1> rhs) {
@@ -281,7 +306,7 @@ std::optional<Eigen::Matrix<Scalar, N, 1>> solve_positive_definite(Eigen::Matrix
 template <class Scalar, class ReferenceRange, class SensorRange, class WeightRange>
 std::string collect_samples(const ReferenceRange& world_q_bone, const SensorRange& earth_q_sensor,
                             const WeightRange& weights, AutoCalibrationSamples<Scalar>& samples,
-                            std::size_t& given) {
+                            std::size_t& given, AutoCalibrationRefusal& reason) {
   const auto count =
       static_cast<std::size_t>(std::distance(std::begin(world_q_bone), std::end(world_q_bone)));
   const auto sensor_count =
@@ -296,16 +321,19 @@ std::string collect_samples(const ReferenceRange& world_q_bone, const SensorRang
   auto weight_it = std::begin(weights);
   for (std::size_t i = 0; i < count; ++i, ++reference_it, ++sensor_it) {
     const Scalar weight = weight_count == 0 ? Scalar(1) : static_cast<Scalar>(*weight_it++);
+    reason = AutoCalibrationRefusal::bad_weight;
     if (!std::isfinite(weight) || weight < Scalar(0))
       return "sample " + std::to_string(i) + ": weight is negative or not finite";
     if (weight == Scalar(0)) continue;  // ignored entirely, even if its quaternions are unusable
     const Quaternion<Scalar> reference(*reference_it);
     const Quaternion<Scalar> sensor(*sensor_it);
     const auto unit_reference = safe_normalized(reference);
+    reason = AutoCalibrationRefusal::bad_reference;
     if (!unit_reference)
       return "sample " + std::to_string(i) + ": reference orientation is a " +
              to_string(check_quaternion(reference));
     const auto unit_sensor = safe_normalized(sensor);
+    reason = AutoCalibrationRefusal::bad_sensor;
     if (!unit_sensor)
       return "sample " + std::to_string(i) + ": sensor orientation is a " +
              to_string(check_quaternion(sensor));
@@ -313,6 +341,7 @@ std::string collect_samples(const ReferenceRange& world_q_bone, const SensorRang
     samples.earth_q_sensor.push_back(*unit_sensor);
     samples.weight.push_back(weight);
   }
+  reason = AutoCalibrationRefusal::none;
   return {};
 }
 
@@ -501,6 +530,7 @@ void solve_auto_calibration(const AutoCalibrationSamples<Scalar>& samples,
   if (n < needed) {
     estimate.refusal =
         "too few samples: " + std::to_string(n) + " with positive weight, need " + std::to_string(needed);
+    estimate.reason = AutoCalibrationRefusal::too_few_samples;
     return;
   }
 
@@ -542,12 +572,14 @@ void solve_auto_calibration(const AutoCalibrationSamples<Scalar>& samples,
     estimate.refusal = "too little motion: the watch turned at most " + std::to_string(degrees(motion)) +
                        " deg between two samples, need " + std::to_string(degrees(options.min_motion_rad)) +
                        " deg";
+    estimate.reason = AutoCalibrationRefusal::too_little_motion;
     return;
   }
   if (!(quality.axis_spread >= options.min_axis_spread)) {
     estimate.refusal = "degenerate motion: the watch turned about a single axis (axis spread " +
                        std::to_string(quality.axis_spread) + " < " + std::to_string(options.min_axis_spread) +
                        "); turn the forearm about a second axis";
+    estimate.reason = AutoCalibrationRefusal::single_axis_motion;
     return;
   }
 
@@ -562,6 +594,7 @@ void solve_auto_calibration(const AutoCalibrationSamples<Scalar>& samples,
   }
   estimate.sensor = CalibratedSensor<Scalar>(positive_w(world_q_earth), positive_w(sensor_q_bone));
   estimate.refusal.clear();
+  estimate.reason = AutoCalibrationRefusal::none;
 }
 
 }  // namespace detail
@@ -611,14 +644,16 @@ std::optional<CalibrationResidual<Scalar>> calibration_residual(const Calibrated
 /// non-finite quaternion in a used sample, fewer than options.min_samples
 /// used samples, too little motion, degenerate (single-axis) motion.
 /// Precondition: options.reference_axis, if set, is finite and non-zero.
-template <class ReferenceRange, class SensorRange, class WeightRange, class Scalar>
-AutoCalibrationEstimate<Scalar> auto_calibrate(const ReferenceRange& world_q_bone,
-                                               const SensorRange& earth_q_sensor, const WeightRange& weights,
-                                               const AutoCalibrationOptions<Scalar>& options) {
+/// The Scalar is the reference's; `auto_calibrate(a, b, weights, {})` uses the defaults.
+template <class ReferenceRange, class SensorRange, class WeightRange,
+          class Scalar = detail::range_scalar_t<ReferenceRange>>
+AutoCalibrationEstimate<Scalar> auto_calibrate(
+    const ReferenceRange& world_q_bone, const SensorRange& earth_q_sensor, const WeightRange& weights,
+    const AutoCalibrationOptions<detail::type_identity_t<Scalar>>& options) {
   AutoCalibrationEstimate<Scalar> estimate;
   detail::AutoCalibrationSamples<Scalar> samples;
   estimate.refusal = detail::collect_samples<Scalar>(world_q_bone, earth_q_sensor, weights, samples,
-                                                     estimate.quality.sample_count);
+                                                     estimate.quality.sample_count, estimate.reason);
   if (!estimate.refusal.empty()) return estimate;
   PRESENTPOSTURES_ASSERT(!options.reference_axis || (options.reference_axis->allFinite() &&
                                                      options.reference_axis->norm() > Scalar(0)),
@@ -655,11 +690,12 @@ AutoCalibrationEstimate<Scalar> auto_calibrate(const ReferenceRange& world_q_bon
 }
 
 /// auto_calibrate with equal weights.
-template <class ReferenceRange, class SensorRange, class Scalar>
-AutoCalibrationEstimate<Scalar> auto_calibrate(const ReferenceRange& world_q_bone,
-                                               const SensorRange& earth_q_sensor,
-                                               const AutoCalibrationOptions<Scalar>& options) {
-  return auto_calibrate(world_q_bone, earth_q_sensor, std::vector<Scalar>{}, options);
+template <class ReferenceRange, class SensorRange, class Scalar = detail::range_scalar_t<ReferenceRange>>
+AutoCalibrationEstimate<Scalar> auto_calibrate(
+    const ReferenceRange& world_q_bone, const SensorRange& earth_q_sensor,
+    const AutoCalibrationOptions<detail::type_identity_t<Scalar>>& options = {}) {
+  return auto_calibrate<ReferenceRange, SensorRange, std::vector<Scalar>, Scalar>(
+      world_q_bone, earth_q_sensor, std::vector<Scalar>{}, options);
 }
 
 using AutoCalibrationOptionsd = AutoCalibrationOptions<double>;
@@ -668,5 +704,7 @@ using AutoCalibrationEstimated = AutoCalibrationEstimate<double>;
 using AutoCalibrationEstimatef = AutoCalibrationEstimate<float>;
 using CalibrationResiduald = CalibrationResidual<double>;
 using CalibrationResidualf = CalibrationResidual<float>;
+using AutoCalibrationQualityd = AutoCalibrationQuality<double>;
+using AutoCalibrationQualityf = AutoCalibrationQuality<float>;
 
 }  // namespace presentpostures

@@ -96,12 +96,29 @@ struct WindowQuality {
   Scalar rms_spread_deg = 0;  ///< RMS angle from the samples to the window mean
 };
 
+/// Why a calibration step was refused.
+enum class CalibrationRefusal : std::uint8_t {
+  none,
+  no_usable_samples,  ///< the window is empty or holds a zero, NaN or infinite quaternion
+  moved,              ///< the samples spread more than CalibrationOptions::max_spread_deg
+};
+
+inline const char* to_string(CalibrationRefusal reason) {
+  switch (reason) {
+    case CalibrationRefusal::none: return "none";
+    case CalibrationRefusal::no_usable_samples: return "no usable samples";
+    case CalibrationRefusal::moved: return "the sensor moved during the window";
+  }
+  return "unknown";
+}
+
 /// The result of one calibration step: the offset, or the reason it was refused.
 template <class Scalar>
 struct OffsetEstimate {
   std::optional<Quaternion<Scalar>> offset;  ///< unit, w >= 0; empty when refused
   WindowQuality<Scalar> quality;
-  std::string refusal;  ///< why offset is empty; empty when it is not
+  std::string refusal;  ///< why offset is empty, for people; empty when it is not
+  CalibrationRefusal reason = CalibrationRefusal::none;  ///< why offset is empty, for code
 
   explicit operator bool() const { return offset.has_value(); }
 };
@@ -116,6 +133,7 @@ OffsetEstimate<Scalar> window_mean(const QuaternionRange& earth_q_sensor_window,
   if (!average) {
     estimate.refusal =
         std::string(step) + ": the window is empty or holds a zero, NaN or infinite quaternion";
+    estimate.reason = CalibrationRefusal::no_usable_samples;
     return estimate;
   }
   estimate.quality.sample_count = average->sample_count;
@@ -125,6 +143,7 @@ OffsetEstimate<Scalar> window_mean(const QuaternionRange& earth_q_sensor_window,
     estimate.refusal = std::string(step) + ": the sensor moved during the window (spread " +
                        std::to_string(estimate.quality.max_spread_deg) + " deg > limit " +
                        std::to_string(options.max_spread_deg) + " deg)";
+    estimate.reason = CalibrationRefusal::moved;
     return estimate;
   }
   estimate.offset = average->mean;
@@ -141,9 +160,11 @@ Quaternion<Scalar> positive_w(const Quaternion<Scalar>& q) {
 /// recorded in the alignment pose (one sample is the paper's method). The
 /// window is averaged (Markley) and refused if it spread more than
 /// options.max_spread_deg.
-template <class QuaternionRange, class Scalar>
-OffsetEstimate<Scalar> estimate_coordinate_offset(const QuaternionRange& earth_q_sensor_window,
-                                                  const CalibrationOptions<Scalar>& options) {
+/// The Scalar is the window's; `estimate_coordinate_offset(window, {})` uses the defaults.
+template <class QuaternionRange, class Scalar = detail::range_scalar_t<QuaternionRange>>
+OffsetEstimate<Scalar> estimate_coordinate_offset(
+    const QuaternionRange& earth_q_sensor_window,
+    const CalibrationOptions<detail::type_identity_t<Scalar>>& options = {}) {
   OffsetEstimate<Scalar> estimate = detail::window_mean(earth_q_sensor_window, options, "alignment pose");
   if (estimate.offset)
     estimate.offset = detail::positive_w(coordinate_offset(*estimate.offset, options.world_q_sensor_aligned));
@@ -153,10 +174,10 @@ OffsetEstimate<Scalar> estimate_coordinate_offset(const QuaternionRange& earth_q
 /// Bone offset sensor_q_bone (eq. 2) from a window of earth_q_sensor
 /// samples recorded while the body holds the skeleton's default pose.
 template <class QuaternionRange, class Scalar>
-OffsetEstimate<Scalar> estimate_bone_offset(const Quaternion<Scalar>& world_q_earth,
-                                            const QuaternionRange& earth_q_sensor_window,
-                                            const Quaternion<Scalar>& world_q_bone_default,
-                                            const CalibrationOptions<Scalar>& options) {
+OffsetEstimate<Scalar> estimate_bone_offset(
+    const Quaternion<Scalar>& world_q_earth, const QuaternionRange& earth_q_sensor_window,
+    const Quaternion<Scalar>& world_q_bone_default,
+    const CalibrationOptions<detail::type_identity_t<Scalar>>& options = {}) {
   OffsetEstimate<Scalar> estimate = detail::window_mean(earth_q_sensor_window, options, "default pose");
   if (estimate.offset)
     estimate.offset = detail::positive_w(bone_offset(world_q_earth, *estimate.offset, world_q_bone_default));
@@ -202,5 +223,9 @@ using CalibratedSensord = CalibratedSensor<double>;
 using CalibratedSensorf = CalibratedSensor<float>;
 using CalibrationOptionsd = CalibrationOptions<double>;
 using CalibrationOptionsf = CalibrationOptions<float>;
+using WindowQualityd = WindowQuality<double>;
+using WindowQualityf = WindowQuality<float>;
+using OffsetEstimated = OffsetEstimate<double>;
+using OffsetEstimatef = OffsetEstimate<float>;
 
 }  // namespace presentpostures

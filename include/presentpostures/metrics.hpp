@@ -754,4 +754,15 @@ std::optional<ShapeMetrics<Scalar>> board_shape_metrics(
   return shape_metrics(board_from_world(world_trace_segment, placement), shape.board_points, options);
 }
 
+using StreamingShapeMetrics2d = StreamingShapeMetrics<double, 2>;
+using StreamingShapeMetrics3d = StreamingShapeMetrics<double, 3>;
+using StreamingShapeMetrics2f = StreamingShapeMetrics<float, 2>;
+using StreamingShapeMetrics3f = StreamingShapeMetrics<float, 3>;
+using BoardMetricsOptionsd = BoardMetricsOptions<double>;
+using BoardMetricsOptionsf = BoardMetricsOptions<float>;
+using BoardShapeMetricsd = BoardShapeMetrics<double>;
+using BoardShapeMetricsf = BoardShapeMetrics<float>;
+using BoardMetricsd = BoardMetrics<double>;
+using BoardMetricsf = BoardMetrics<float>;
+
 }  // namespace presentpostures

@@ -350,4 +350,15 @@ std::optional<BoardPlacement<Scalar>> board_placement_on_plane(const Plane<Scala
   return placement;
 }
 
+using BoardShaped = BoardShape<double>;
+using BoardShapef = BoardShape<float>;
+using BoardPatternd = BoardPattern<double>;
+using BoardPatternf = BoardPattern<float>;
+using Planed = Plane<double>;
+using Planef = Plane<float>;
+using PlaneFitd = PlaneFit<double>;
+using PlaneFitf = PlaneFit<float>;
+using BoardPlacementd = BoardPlacement<double>;
+using BoardPlacementf = BoardPlacement<float>;
+
 }  // namespace presentpostures

@@ -24,6 +24,7 @@
 #include <optional>
 #include <presentpostures/error.hpp>
 #include <type_traits>
+#include <utility>
 
 namespace presentpostures {
 
@@ -35,6 +36,14 @@ using Quaternionf = Quaternion<float>;
 /// Per-Scalar tolerances, the one place they are defined.
 template <class Scalar>
 struct Tolerance;
+
+/// The tolerance public functions accept for "unit" input (relative, the
+/// same for every Scalar): | |q| - 1 | <= 1e-4. Float rounding of the four
+/// components moves |q| by at most about 2.4e-7, and quaternions printed to 5
+/// significant digits, as (0.70711, 0, 0, 0.70711), by up to 1e-5; a tenfold
+/// margin on the latter. Within it, functions that need unit input normalise
+/// the quaternion instead of refusing it (see is_near_unit, docs/api.md).
+inline constexpr double input_unit_norm_tolerance = 1e-4;
 
 template <>
 struct Tolerance<float> {
@@ -59,10 +68,25 @@ struct Tolerance<long double> {
 // ---------------------------------------------------------------------------
 // Explicit component order
 
-/// Builds a quaternion from components in scalar-first order.
-template <class Scalar>
-Quaternion<Scalar> from_wxyz(Scalar w, Scalar x, Scalar y, Scalar z) {
-  return Quaternion<Scalar>(w, x, y, z);
+namespace detail {
+/// The Scalar of from_wxyz(w, x, y, z) and from_xyzw: the one asked for, else
+/// the common type of the components, double when they are all integers.
+template <class Scalar, class... Components>
+using component_scalar_t =
+    std::conditional_t<!std::is_void_v<Scalar>, Scalar,
+                       std::conditional_t<std::is_floating_point_v<std::common_type_t<Components...>>,
+                                          std::common_type_t<Components...>, double>>;
+}  // namespace detail
+
+/// Builds a quaternion from components in scalar-first order. Mixed literal
+/// types are fine: from_wxyz(1, 0, 0.0, 0) is a Quaterniond,
+/// from_wxyz(1.0f, 0, 0, 0) a Quaternionf, from_wxyz<float>(...) always float.
+template <class Scalar = void, class W, class X, class Y, class Z,
+          class = std::enable_if_t<std::is_arithmetic_v<W> && std::is_arithmetic_v<X> &&
+                                   std::is_arithmetic_v<Y> && std::is_arithmetic_v<Z>>>
+Quaternion<detail::component_scalar_t<Scalar, W, X, Y, Z>> from_wxyz(W w, X x, Y y, Z z) {
+  using S = detail::component_scalar_t<Scalar, W, X, Y, Z>;
+  return Quaternion<S>(static_cast<S>(w), static_cast<S>(x), static_cast<S>(y), static_cast<S>(z));
 }
 
 /// Builds a quaternion from a 4-vector in scalar-first order (w, x, y, z).
@@ -72,10 +96,14 @@ Quaternion<typename Derived::Scalar> from_wxyz(const Eigen::MatrixBase<Derived>&
   return Quaternion<typename Derived::Scalar>(wxyz(0), wxyz(1), wxyz(2), wxyz(3));
 }
 
-/// Builds a quaternion from components in scalar-last order.
-template <class Scalar>
-Quaternion<Scalar> from_xyzw(Scalar x, Scalar y, Scalar z, Scalar w) {
-  return Quaternion<Scalar>(w, x, y, z);
+/// Builds a quaternion from components in scalar-last order (mixed literal
+/// types as for from_wxyz).
+template <class Scalar = void, class X, class Y, class Z, class W,
+          class = std::enable_if_t<std::is_arithmetic_v<X> && std::is_arithmetic_v<Y> &&
+                                   std::is_arithmetic_v<Z> && std::is_arithmetic_v<W>>>
+Quaternion<detail::component_scalar_t<Scalar, X, Y, Z, W>> from_xyzw(X x, Y y, Z z, W w) {
+  using S = detail::component_scalar_t<Scalar, X, Y, Z, W>;
+  return Quaternion<S>(static_cast<S>(w), static_cast<S>(x), static_cast<S>(y), static_cast<S>(z));
 }
 
 /// Builds a quaternion from a 4-vector in scalar-last order (x, y, z, w).
@@ -96,6 +124,22 @@ template <class Scalar>
 Eigen::Matrix<Scalar, 4, 1> to_xyzw(const Quaternion<Scalar>& q) {
   return {q.x(), q.y(), q.z(), q.w()};
 }
+
+namespace detail {
+/// T in a non-deduced context: options parameters use it so that `f(x, {})`
+/// works (the Scalar comes from the data, the options from `{}`).
+template <class T>
+struct type_identity {
+  using type = T;
+};
+template <class T>
+using type_identity_t = typename type_identity<T>::type;
+
+/// The Scalar of a range of quaternions (std::vector<Quaterniond>: double).
+template <class QuaternionRange>
+using range_scalar_t =
+    typename std::decay_t<decltype(*std::begin(std::declval<const QuaternionRange&>()))>::Scalar;
+}  // namespace detail
 
 // ---------------------------------------------------------------------------
 // Validation and normalisation
@@ -142,8 +186,39 @@ bool is_off_unit(const Quaternion<Scalar>& q) {
   return std::abs(q.coeffs().norm() - Scalar(1)) > Tolerance<Scalar>::unit_norm;
 }
 
+/// True when | |q| - 1 | is within input_unit_norm_tolerance: what public
+/// functions accept as unit (and normalise) instead of refusing.
+template <class Scalar>
+bool is_near_unit(const Quaternion<Scalar>& q) {
+  return std::abs(q.coeffs().norm() - Scalar(1)) <= static_cast<Scalar>(input_unit_norm_tolerance);
+}
+
+/// q normalised, or q itself (bit for bit) when |q|^2 is within 8 epsilon of
+/// 1, as after normalized(): for inputs that passed is_near_unit.
+template <class Scalar>
+Quaternion<Scalar> unit_within_tolerance(const Quaternion<Scalar>& q) {
+  const Scalar squared = q.coeffs().squaredNorm();
+  if (std::abs(squared - Scalar(1)) <= Scalar(8) * std::numeric_limits<Scalar>::epsilon()) return q;
+  return Quaternion<Scalar>(q.coeffs() / std::sqrt(squared));
+}
+
 // ---------------------------------------------------------------------------
 // Hemisphere and angles
+
+/// Radians to degrees, for printing and for the options whose names say `_deg`
+/// (the API is in radians otherwise).
+template <class Scalar>
+constexpr Scalar to_degrees(Scalar radians) {
+  static_assert(std::is_floating_point_v<Scalar>, "to_degrees: floating point only");
+  return radians * Scalar(180) / Scalar(3.141592653589793238462643383279502884L);
+}
+
+/// Degrees to radians.
+template <class Scalar>
+constexpr Scalar to_radians(Scalar degrees) {
+  static_assert(std::is_floating_point_v<Scalar>, "to_radians: floating point only");
+  return degrees * Scalar(3.141592653589793238462643383279502884L) / Scalar(180);
+}
 
 /// q or -q, whichever has a non-negative 4-D dot product with reference.
 /// Use it to keep a stream of samples continuous (sample to sample).
@@ -178,7 +253,7 @@ Scalar angular_distance(const Quaternion<Scalar>& a, const Quaternion<Scalar>& b
 /// a few epsilon / (1 + c) for c the cosine of the angle between them.
 /// Why not Eigen's: that SVD, instantiated per Scalar in every translation unit
 /// that uses it, was the largest single compile-time cost in this library
-/// (README, "Build time").
+/// (docs/measurements.md, "Build time").
 template <class DerivedFrom, class DerivedTo>
 Quaternion<typename DerivedFrom::Scalar> rotation_between(const Eigen::MatrixBase<DerivedFrom>& from,
                                                           const Eigen::MatrixBase<DerivedTo>& to) {
@@ -315,5 +390,8 @@ auto average_orientations(const QuaternionRange& quaternions) {
   };
   return average_orientations(quaternions, NoWeights{});
 }
+
+using OrientationAveraged = OrientationAverage<double>;
+using OrientationAveragef = OrientationAverage<float>;
 
 }  // namespace presentpostures

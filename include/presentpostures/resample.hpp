@@ -593,9 +593,14 @@ struct ResampledFrames {
   std::size_t channel_count = 0;
   std::vector<Quaternion<Scalar>> q;
   std::vector<FrameStatus> status;
+  FrameGrid grid{Nanoseconds(0), Nanoseconds(1)};  ///< the grid the frames are on (set by resample)
 
-  Nanoseconds time(const FrameGrid& grid, std::size_t frame) const {
+  /// Eq. (5): the time of the frame-th frame held here.
+  Nanoseconds time(std::size_t frame) const {
     return grid.time(first_frame + static_cast<std::int64_t>(frame));
+  }
+  Nanoseconds time(const FrameGrid& on_grid, std::size_t frame) const {
+    return on_grid.time(first_frame + static_cast<std::int64_t>(frame));
   }
   const Quaternion<Scalar>& at(std::size_t frame, std::size_t channel) const {
     return q[frame * channel_count + channel];
@@ -626,6 +631,7 @@ ResampledFrames<Scalar> resample(const FrameGrid& grid,
                                  std::int64_t first_frame, std::size_t frame_count,
                                  const GapPolicy& gap = GapPolicy::interpolate_always()) {
   ResampledFrames<Scalar> result;
+  result.grid = grid;
   result.first_frame = first_frame;
   result.frame_count = frame_count;
   result.channel_count = channels.size();
@@ -648,6 +654,26 @@ ResampledFrames<Scalar> resample(const FrameGrid& grid,
   const std::size_t count =
       last && *last >= first_frame ? static_cast<std::size_t>(*last - first_frame + 1) : 0;
   return resample(grid, channels, first_frame, count, gap);
+}
+
+/// One channel: its frames from first_frame up to the last frame at or before
+/// its last sample (channel_count 1; at(frame, 0), time(frame)).
+template <class Scalar>
+ResampledFrames<Scalar> resample(const FrameGrid& grid, const OrientationSeries<Scalar>& channel,
+                                 std::int64_t first_frame = 0,
+                                 const GapPolicy& gap = GapPolicy::interpolate_always()) {
+  ResampledFrames<Scalar> result;
+  result.grid = grid;
+  result.first_frame = first_frame;
+  result.channel_count = 1;
+  const std::int64_t last =
+      channel.empty() ? first_frame - 1 : grid.last_at_or_before(channel.times().back());
+  result.frame_count = last >= first_frame ? static_cast<std::size_t>(last - first_frame + 1) : 0;
+  result.q.resize(result.frame_count);
+  result.status.resize(result.frame_count);
+  resample_channel(grid, first_frame, result.frame_count, channel.times().data(), channel.samples().data(),
+                   channel.size(), gap, result.q.data(), result.status.data());
+  return result;
 }
 
 // ---------------------------------------------------------------------------
@@ -859,5 +885,9 @@ class StreamingResampler {
 
 using StreamingResamplerd = StreamingResampler<double>;
 using StreamingResamplerf = StreamingResampler<float>;
+using ResampledFramesd = ResampledFrames<double>;
+using ResampledFramesf = ResampledFrames<float>;
+using Framed = Frame<double>;
+using Framef = Frame<float>;
 
 }  // namespace presentpostures

@@ -258,4 +258,9 @@ class SetupModel {
 using SetupModeld = SetupModel<double>;
 using SetupModelf = SetupModel<float>;
 
+using SetupFramed = SetupFrame<double>;
+using SetupFramef = SetupFrame<float>;
+using TracePointd = TracePoint<double>;
+using TracePointf = TracePoint<float>;
+
 }  // namespace presentpostures

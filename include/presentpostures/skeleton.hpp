@@ -52,6 +52,42 @@ struct Bone {
   Quaternion<Scalar> world_q_bone_rest = Quaternion<Scalar>::Identity();
 };
 
+/// Why forward kinematics refused a pose (Skeleton::checked_joint_positions).
+enum class PoseProblem : std::uint8_t {
+  none,
+  wrong_count,  ///< not one orientation per bone
+  not_finite,   ///< a bone's quaternion has a NaN or infinite component
+  zero,         ///< a bone's quaternion is zero (Kinect leaf joints, uninitialised data)
+  not_unit,     ///< | |q| - 1 | > input_unit_norm_tolerance: not a rotation, scaled
+};
+
+inline const char* to_string(PoseProblem problem) {
+  switch (problem) {
+    case PoseProblem::none: return "none";
+    case PoseProblem::wrong_count: return "not one orientation per bone";
+    case PoseProblem::not_finite: return "NaN or infinite quaternion";
+    case PoseProblem::zero: return "zero quaternion";
+    case PoseProblem::not_unit: return "quaternion far from unit norm";
+  }
+  return "unknown";
+}
+
+/// The joint positions of a pose, or why there are none (problem, and the
+/// first bone that has it).
+template <class Scalar>
+struct PoseResult {
+  std::optional<std::vector<Eigen::Matrix<Scalar, 3, 1>>> positions;
+  PoseProblem problem = PoseProblem::none;
+  std::size_t bone = 0;  ///< the offending bone's index (problems other than wrong_count)
+
+  explicit operator bool() const { return positions.has_value(); }
+  std::string message() const {
+    if (problem == PoseProblem::none) return {};
+    if (problem == PoseProblem::wrong_count) return to_string(problem);
+    return std::string("bone ") + std::to_string(bone) + ": " + to_string(problem);
+  }
+};
+
 template <class Scalar>
 class Skeleton {
  public:
@@ -95,8 +131,8 @@ class Skeleton {
     bones_.at(index).length = length;
   }
   void set_rest_orientation(std::size_t index, const Quaternion<Scalar>& world_q_bone_rest) {
-    PRESENTPOSTURES_ASSERT(!is_off_unit(world_q_bone_rest), "Skeleton::set_rest_orientation: must be unit");
-    bones_.at(index).world_q_bone_rest = world_q_bone_rest;
+    PRESENTPOSTURES_ASSERT(is_near_unit(world_q_bone_rest), "Skeleton::set_rest_orientation: must be unit");
+    bones_.at(index).world_q_bone_rest = unit_within_tolerance(world_q_bone_rest);
   }
 
   std::vector<std::size_t> children(std::size_t index) const {
@@ -140,18 +176,51 @@ class Skeleton {
   }
 
   /// Forward kinematics from world orientations (one unit quaternion per
-  /// bone): the position of every joint (bone tip).
+  /// bone): the position of every joint (bone tip). "Unit" within
+  /// input_unit_norm_tolerance (float data, 5-digit text); such quaternions
+  /// are normalised first. Precondition: a pose check_pose accepts (use
+  /// checked_joint_positions for data not validated before).
   Positions joint_positions(const Vector3& root_position, const Orientations& world_q_bone) const {
     PRESENTPOSTURES_ASSERT(world_q_bone.size() == bones_.size(),
                            "Skeleton::joint_positions: one orientation per bone");
     Positions out(bones_.size());
     for (const std::size_t b : order_) {
-      PRESENTPOSTURES_ASSERT(!is_off_unit(world_q_bone[b]),
-                             "Skeleton::joint_positions: orientations must be unit");
+      PRESENTPOSTURES_ASSERT(
+          is_near_unit(world_q_bone[b]),
+          "Skeleton::joint_positions: orientations must be unit (zero, NaN or |q| off by > 1e-4)");
       const Vector3& base = bones_[b].parent == no_parent ? root_position : out[bones_[b].parent];
-      out[b] = base + bone_vector(b, world_q_bone[b]);
+      out[b] = base + bone_vector(b, unit_within_tolerance(world_q_bone[b]));
     }
     return out;
+  }
+
+  /// What, if anything, joint_positions would refuse in this pose: the first
+  /// bone (in index order) with a NaN, zero or far-from-unit quaternion.
+  PoseResult<Scalar> check_pose(const Orientations& world_q_bone) const {
+    PoseResult<Scalar> result;
+    if (world_q_bone.size() != bones_.size()) {
+      result.problem = PoseProblem::wrong_count;
+      return result;
+    }
+    for (std::size_t b = 0; b < bones_.size(); ++b) {
+      const QuaternionProblem problem = check_quaternion(world_q_bone[b]);
+      if (problem == QuaternionProblem::none && is_near_unit(world_q_bone[b])) continue;
+      result.bone = b;
+      result.problem = problem == QuaternionProblem::not_finite ? PoseProblem::not_finite
+                       : problem == QuaternionProblem::zero     ? PoseProblem::zero
+                                                                : PoseProblem::not_unit;
+      return result;
+    }
+    return result;
+  }
+
+  /// joint_positions for unvalidated data: the positions, or the refusal
+  /// (an enum and the bone) instead of a failed precondition.
+  PoseResult<Scalar> checked_joint_positions(const Vector3& root_position,
+                                             const Orientations& world_q_bone) const {
+    PoseResult<Scalar> result = check_pose(world_q_bone);
+    if (result.problem == PoseProblem::none) result.positions = joint_positions(root_position, world_q_bone);
+    return result;
   }
 
   /// Parent-relative orientations (parent_q_bone; the root's is its world
@@ -192,7 +261,12 @@ class Skeleton {
     PRESENTPOSTURES_ASSERT(world_q_bone.size() == bones_.size(),
                            "Skeleton::chain_position: one orientation per bone");
     Vector3 position = anchor_position;
-    for (const std::size_t b : chain(anchor, tip)) position += bone_vector(b, world_q_bone[b]);
+    for (const std::size_t b : chain(anchor, tip)) {
+      PRESENTPOSTURES_ASSERT(
+          is_near_unit(world_q_bone[b]),
+          "Skeleton::chain_position: orientations must be unit (zero, NaN or |q| off by > 1e-4)");
+      position += bone_vector(b, unit_within_tolerance(world_q_bone[b]));
+    }
     return position;
   }
 
@@ -204,8 +278,8 @@ class Skeleton {
                    const Quaternion<Scalar>& world_q_bone_rest) {
     PRESENTPOSTURES_ASSERT(std::isfinite(length) && length >= Scalar(0), "Skeleton: bone length >= 0");
     PRESENTPOSTURES_ASSERT(!find(name), "Skeleton: duplicate bone name");
-    PRESENTPOSTURES_ASSERT(!is_off_unit(world_q_bone_rest), "Skeleton: rest orientation must be unit");
-    bones_.push_back({std::move(name), parent, length, world_q_bone_rest});
+    PRESENTPOSTURES_ASSERT(is_near_unit(world_q_bone_rest), "Skeleton: rest orientation must be unit");
+    bones_.push_back({std::move(name), parent, length, unit_within_tolerance(world_q_bone_rest)});
   }
 
   void rebuild_order() {
@@ -231,6 +305,10 @@ class Skeleton {
 
 using Skeletond = Skeleton<double>;
 using Skeletonf = Skeleton<float>;
+using Boned = Bone<double>;
+using Bonef = Bone<float>;
+using PoseResultd = PoseResult<double>;
+using PoseResultf = PoseResult<float>;
 
 // ---------------------------------------------------------------------------
 // Bone lengths from recorded positions
@@ -280,6 +358,9 @@ BoneLengthEstimate<Scalar> estimate_bone_lengths(
   }
   return estimate;
 }
+
+using BoneLengthEstimated = BoneLengthEstimate<double>;
+using BoneLengthEstimatef = BoneLengthEstimate<float>;
 
 /// Sets every bone length the estimate has; others keep their value.
 template <class Scalar>

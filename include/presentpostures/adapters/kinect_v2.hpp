@@ -35,6 +35,11 @@ struct JointData {
   /// orientations at all (the Labanotation CSV).
   std::optional<std::array<double, 4>> orientation_xyzw;
   TrackingState tracking_state = TrackingState::NotTracked;
+
+  /// camera_position_m as an Eigen vector (metres, camera space = world).
+  Eigen::Vector3d camera_position() const {
+    return {camera_position_m[0], camera_position_m[1], camera_position_m[2]};
+  }
 };
 
 /// One tracked body (IBody with IsTracked true).
@@ -290,4 +295,16 @@ BodyPose<Scalar> body_pose(const Skeleton<Scalar>& skeleton, const Body& body) {
   return pose;
 }
 
+using VirtualImuSampled = VirtualImuSample<double>;
+using VirtualImuSamplef = VirtualImuSample<float>;
+using BodyPosed = BodyPose<double>;
+using BodyPosef = BodyPose<float>;
+
 }  // namespace presentpostures::kinect_v2
+
+namespace presentpostures::adapters {
+/// Every adapter is reachable as presentpostures::adapters::...; the Kinect
+/// names live in presentpostures::kinect_v2 (shared with the body model in
+/// skeleton.hpp), and this alias puts them there too.
+namespace kinect_v2 = ::presentpostures::kinect_v2;
+}  // namespace presentpostures::adapters

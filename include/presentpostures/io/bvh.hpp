@@ -605,4 +605,15 @@ BvhMotion<Scalar> read_bvh_file(const std::string& path) {
   return read_bvh<Scalar>(in, path);
 }
 
+using BvhWriterd = BvhWriter<double>;
+using BvhWriterf = BvhWriter<float>;
+using BvhPosed = BvhPose<double>;
+using BvhPosef = BvhPose<float>;
+using BvhJointd = BvhJoint<double>;
+using BvhJointf = BvhJoint<float>;
+using BvhFramePosed = BvhFramePose<double>;
+using BvhFramePosef = BvhFramePose<float>;
+using BvhMotiond = BvhMotion<double>;
+using BvhMotionf = BvhMotion<float>;
+
 }  // namespace presentpostures::io
