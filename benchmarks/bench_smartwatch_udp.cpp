@@ -1,7 +1,7 @@
 // Smartwatch packets: parse/encode throughput of the codec, and the loopback
 // receive path end to end (127.0.0.1 only): 200,000 packets from 4 sensors
 // sent at a given rate, counting what the receiver lost. The highest rate
-// with lost == 0 is the loss-free rate reported in the README.
+// with lost == 0 is the loss-free rate reported in docs/smartwatch-udp.md.
 //
 //   bench_smartwatch_udp --benchmark_filter=Parse
 //   bench_smartwatch_udp --benchmark_filter=Loopback

@@ -16,6 +16,7 @@
 #include <limits>
 #include <presentpostures/adapters/kinect_v2.hpp>
 #include <presentpostures/adapters/smartwatch_udp.hpp>
+#include <presentpostures/auto_calibration.hpp>
 #include <presentpostures/calibration.hpp>
 #include <presentpostures/clock.hpp>
 #include <presentpostures/quaternion.hpp>
@@ -188,6 +189,37 @@ TEST_CASE("options from {} and refusal reasons as an enum plus a message", "[api
   static_assert(std::is_same_v<decltype(empty), const OffsetEstimatef>);
   CHECK(empty.reason == CalibrationRefusal::no_usable_samples);
   CHECK(std::string(to_string(empty.reason)) == "no usable samples");
+
+  // Automatic calibration: {} for the options, each refusal with its enum.
+  std::vector<Quaterniond> reference, sensor;
+  for (int i = 0; i < 12; ++i) {
+    reference.push_back(
+        Quaterniond(Eigen::AngleAxisd(0.1 * i, Eigen::Vector3d(1, 0.5 * (i % 3), 0).normalized())));
+    sensor.push_back(reference.back());
+  }
+  const auto solved = auto_calibrate(reference, sensor, {});
+  REQUIRE(solved);
+  CHECK(solved.reason == AutoCalibrationRefusal::none);
+  CHECK(angular_distance(solved.sensor->sensor_q_bone(), Quaterniond::Identity()) < 1e-6);
+  const auto few = auto_calibrate(std::vector<Quaterniond>(reference.begin(), reference.begin() + 5),
+                                  std::vector<Quaterniond>(sensor.begin(), sensor.begin() + 5), {});
+  CHECK(few.reason == AutoCalibrationRefusal::too_few_samples);
+  CHECK(few.refusal.find("too few samples") != std::string::npos);
+  sensor[3] = Quaterniond(0, 0, 0, 0);
+  const auto zero = auto_calibrate(reference, sensor, {});
+  CHECK(zero.reason == AutoCalibrationRefusal::bad_sensor);
+  CHECK(zero.refusal == "sample 3: sensor orientation is a zero quaternion");
+  std::vector<double> weights(reference.size(), 1.0);
+  weights[3] = 0;  // the zero sample is left out, so the window is usable again
+  CHECK(auto_calibrate(reference, sensor, weights, {}).reason == AutoCalibrationRefusal::none);
+  weights[5] = -1;
+  CHECK(auto_calibrate(reference, sensor, weights, {}).reason == AutoCalibrationRefusal::bad_weight);
+  const std::vector<Quaterniond> still(12, Quaterniond::Identity());
+  CHECK(auto_calibrate(still, still, {}).reason == AutoCalibrationRefusal::too_little_motion);
+  std::vector<Quaterniond> hinge;
+  for (int i = 0; i < 12; ++i)
+    hinge.push_back(Quaterniond(Eigen::AngleAxisd(0.1 * i, Eigen::Vector3d::UnitX())));
+  CHECK(auto_calibrate(hinge, hinge, {}).reason == AutoCalibrationRefusal::single_axis_motion);
 
   // Other options structs and constructors take {} too.
   StreamingResamplerd resampler(FrameGrid(0ns, 10ms), 1, {});

@@ -85,7 +85,7 @@ std::vector<std::vector<double>> read_rows(const std::string& name, std::size_t 
 }
 
 struct Keraal {
-  // Kinect: 25 joints x (x y z qw qx qy qz), scalar first (README).
+  // Kinect: 25 joints x (x y z qw qx qy qz), scalar first (docs/skeleton-setups.md).
   std::vector<std::vector<double>> kinect = read_rows("keraal_G3_kinect_ELK_P1T1.txt", 25 * 7);
   // Vicon: 17 targets x (x y z then four quaternion numbers), mm, Z up.
   std::vector<std::vector<double>> vicon = read_rows("keraal_G3_vicon_ELK_P1T1.txt", 17 * 7);
@@ -575,7 +575,7 @@ TEST_CASE("KERAAL: calibrating the Vicon forearm target against the Kinect forea
   // Measured RMS (max): identity 47.2 (125.7) deg, coordinate offset only
   // 32.2 (84.4) deg, after 22.9 (52.5) deg. What remains is the Kinect's
   // own error: about 10 degrees with the arm down, 25-30 with it raised,
-  // systematic rather than a few outliers (see README).
+  // systematic rather than a few outliers (see docs/calibration.md).
   CHECK(quality.residual.rms_rad < 24 * kDeg);
   CHECK(quality.residual.max_rad < 55 * kDeg);
   CHECK(identity->rms_rad > 45 * kDeg);

@@ -431,7 +431,7 @@ TEST_CASE("replay --calibration auto recovers the watch offsets from motion", "[
 TEST_CASE("fused traces the board better than K, K W and K W A (tuning seeds)", "[replay][fusion]") {
   // FusionOptions' defaults were chosen on seeds 101-103 (setting 1) and
   // 201-203 (setting 2); fused won on both metrics on five of those six.
-  // This guards two of them; README "Fused setup" has fresh seeds, where it
+  // This guards two of them; docs/fusion.md has fresh seeds, where it
   // does not always win.
   for (const auto& [seed, setting] : {std::pair<std::uint64_t, int>{102, 1}, {202, 2}}) {
     sim::SimulationOptions options;
@@ -444,7 +444,7 @@ TEST_CASE("fused traces the board better than K, K W and K W A (tuning seeds)", 
     pipeline::Replay replay(path, replay_options);
     replay.prepare();
     replay.run([](const pipeline::ReplayFrame&) {});
-    // Mean over the large rectangle and circle, as in README's table.
+    // Mean over the large rectangle and circle, as in docs/fusion.md's table.
     std::vector<double> fit(4, 0), coverage(4, 0);
     for (std::size_t s = 0; s < 4; ++s)
       for (const auto& [shape, entry] : replay.table()[s]) {

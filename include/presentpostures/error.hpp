@@ -1,6 +1,6 @@
 #pragma once
 
-/// The library's one error policy (see README, "Error policy"):
+/// The library's one error policy (see README, "Errors", and docs/api.md):
 ///
 /// 1. A violated precondition (a programming error in the caller) triggers
 ///    PRESENTPOSTURES_ASSERT. Define PRESENTPOSTURES_ASSERT(cond, msg) before

@@ -66,7 +66,7 @@ enum class DriftCorrection : std::uint8_t {
   mounting_and_heading,  ///< the heading and the bone axis in the watch's frame (mounting)
 };
 
-/// Options with their defaults (measured: README, "Fused setup").
+/// Options with their defaults (measured: docs/fusion.md).
 struct FusionOptions {
   double heading_time_constant_s = 10.0;   ///< tau of the heading filter
   double mounting_time_constant_s = 30.0;  ///< tau of the bone-axis (mounting) filter

@@ -20,7 +20,7 @@
 /// "Expected" matters: a query visits every indexed point that is about as
 /// close as its nearest one, so a truth outline quantised far finer than the
 /// trace's distance from it (1e5 points 16 um apart, trace 3 cm off) costs
-/// about 15x more per query than the paper's 1 mm quantisation (README, bench_metrics).
+/// about 15x more per query than the paper's 1 mm quantisation (docs/metrics.md, bench_metrics).
 ///
 /// Names say which distance they hold: `squared_distance` is |p - q|^2,
 /// `distance` is |p - q|. nanoflann's L2_Simple_Adaptor returns squared
