@@ -32,7 +32,8 @@ inline constexpr Version version{PRESENTPOSTURES_VERSION_MAJOR, PRESENTPOSTURES_
 constexpr bool compatible_with(Version required) {
   if (version.major != required.major) return false;
   if (version.major == 0) return version.minor == required.minor && version.patch >= required.patch;
-  return version.minor > required.minor || (version.minor == required.minor && version.patch >= required.patch);
+  return version.minor > required.minor ||
+         (version.minor == required.minor && version.patch >= required.patch);
 }
 
 /// "MAJOR.MINOR.PATCH", built from the macros above.
