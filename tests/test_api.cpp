@@ -214,8 +214,8 @@ TEST_CASE("options from {} and refusal reasons as an enum plus a message", "[api
   CHECK(auto_calibrate(reference, sensor, weights, {}).reason == AutoCalibrationRefusal::none);
   weights[5] = -1;
   CHECK(auto_calibrate(reference, sensor, weights, {}).reason == AutoCalibrationRefusal::bad_weight);
-  const std::vector<Quaterniond> still(12, Quaterniond::Identity());
-  CHECK(auto_calibrate(still, still, {}).reason == AutoCalibrationRefusal::too_little_motion);
+  const std::vector<Quaterniond> resting(12, Quaterniond::Identity());
+  CHECK(auto_calibrate(resting, resting, {}).reason == AutoCalibrationRefusal::too_little_motion);
   std::vector<Quaterniond> hinge;
   for (int i = 0; i < 12; ++i)
     hinge.push_back(Quaterniond(Eigen::AngleAxisd(0.1 * i, Eigen::Vector3d::UnitX())));
