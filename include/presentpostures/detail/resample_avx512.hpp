@@ -5,7 +5,7 @@
 /// gathering of each frame's two samples into the kernel's
 /// structure-of-arrays block, and the hemisphere pass with its stores. The
 /// scalar code in resample.hpp does this one frame at a time; measurements
-/// are in docs/clocks-resampling.md.
+/// are in README "Clocks and resampling".
 ///
 /// Compiled only with AVX-512 F, DQ and VL (PRESENTPOSTURES_NATIVE on such a
 /// CPU). Every function here either does exactly what the scalar code would
