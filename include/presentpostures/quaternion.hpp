@@ -193,12 +193,13 @@ bool is_near_unit(const Quaternion<Scalar>& q) {
   return std::abs(q.coeffs().norm() - Scalar(1)) <= static_cast<Scalar>(input_unit_norm_tolerance);
 }
 
-/// q normalised, or q itself (bit for bit) when |q|^2 is within 8 epsilon of
-/// 1, as after normalized(): for inputs that passed is_near_unit.
+/// q itself when | |q| - 1 | <= 1e-6 (the bound FK asserted before: results
+/// for such input stay bit for bit, and bones change length by at most 2e-6),
+/// else q normalised. For inputs that passed is_near_unit.
 template <class Scalar>
 Quaternion<Scalar> unit_within_tolerance(const Quaternion<Scalar>& q) {
   const Scalar squared = q.coeffs().squaredNorm();
-  if (std::abs(squared - Scalar(1)) <= Scalar(8) * std::numeric_limits<Scalar>::epsilon()) return q;
+  if (std::abs(squared - Scalar(1)) <= Scalar(2e-6)) return q;
   return Quaternion<Scalar>(q.coeffs() / std::sqrt(squared));
 }
 
