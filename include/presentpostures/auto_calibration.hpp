@@ -613,7 +613,8 @@ std::optional<CalibrationResidual<Scalar>> calibration_residual(
     const std::optional<Eigen::Matrix<Scalar, 3, 1>>& reference_axis = std::nullopt) {
   detail::AutoCalibrationSamples<Scalar> samples;
   std::size_t given = 0;
-  if (!detail::collect_samples<Scalar>(world_q_bone, earth_q_sensor, weights, samples, given).empty())
+  AutoCalibrationRefusal reason{};
+  if (!detail::collect_samples<Scalar>(world_q_bone, earth_q_sensor, weights, samples, given, reason).empty())
     return std::nullopt;
   if (!reference_axis)
     return detail::residual_of<Scalar>(samples, sensor.world_q_earth(), sensor.sensor_q_bone(), nullptr);
