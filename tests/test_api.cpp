@@ -97,7 +97,8 @@ TEST_CASE("joint_positions accepts float-rounded quaternions and normalises them
     REQUIRE(is_near_unit(Quaternionf(printed(0), printed(1), printed(2), printed(3))));
     const Quaternionf q = from_wxyz(printed);
     const auto p = skeleton_f.joint_positions(Eigen::Vector3f::Zero(), {Quaternionf::Identity(), q});
-    REQUIRE(std::abs(p[1].norm() - 0.3f) < 1e-6f);
+    // Used as it is within 1e-6 of unit (rotating by s q scales by up to 1 +- 2 (s^2 - 1)), else normalised.
+    REQUIRE(std::abs(p[1].norm() - 0.3f) < 0.3f * 5e-6f);
   }
 }
 

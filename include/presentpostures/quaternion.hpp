@@ -195,7 +195,7 @@ bool is_near_unit(const Quaternion<Scalar>& q) {
 }
 
 /// q itself when | |q| - 1 | <= 1e-6 (the bound FK asserted before: results
-/// for such input stay bit for bit, and bones change length by at most 2e-6),
+/// for such input stay bit for bit; bone lengths move by at most about 4e-6),
 /// else q normalised. For inputs that passed is_near_unit.
 template <class Scalar>
 Quaternion<Scalar> unit_within_tolerance(const Quaternion<Scalar>& q) {
