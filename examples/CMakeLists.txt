@@ -40,3 +40,6 @@ install(TARGETS presentpostures_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} 
 install(CODE "if(NOT EXISTS \"$<TARGET_FILE:presentpostures_cli>\")
   message(STATUS \"presentpostures: the command-line program is not built, not installed\")
 endif()" COMPONENT cli)
+
+# The small programs that use the library itself (examples/*.cpp other than the CLI).
+include(${CMAKE_CURRENT_SOURCE_DIR}/library_examples.cmake)

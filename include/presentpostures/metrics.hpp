@@ -22,7 +22,7 @@
 /// "Expected" matters: a query visits every indexed point that is about as
 /// close as its nearest one, so a truth outline quantised far finer than the
 /// trace's distance from it (1e5 points 16 um apart, trace 3 cm off) costs
-/// about 15x more per query than the paper's 1 mm quantisation (README, bench_metrics).
+/// about 15x more per query than the paper's 1 mm quantisation (docs/metrics.md, bench_metrics).
 ///
 /// Names say which distance they hold: `squared_distance` is |p - q|^2,
 /// `distance` is |p - q|. nanoflann's L2_Simple_Adaptor returns squared
@@ -767,5 +767,16 @@ std::optional<ShapeMetrics<Scalar>> board_shape_metrics(
   if (shape.board_points.empty()) return std::nullopt;
   return shape_metrics(board_from_world(world_trace_segment, placement), shape.board_points, options);
 }
+
+using StreamingShapeMetrics2d = StreamingShapeMetrics<double, 2>;
+using StreamingShapeMetrics3d = StreamingShapeMetrics<double, 3>;
+using StreamingShapeMetrics2f = StreamingShapeMetrics<float, 2>;
+using StreamingShapeMetrics3f = StreamingShapeMetrics<float, 3>;
+using BoardMetricsOptionsd = BoardMetricsOptions<double>;
+using BoardMetricsOptionsf = BoardMetricsOptions<float>;
+using BoardShapeMetricsd = BoardShapeMetrics<double>;
+using BoardShapeMetricsf = BoardShapeMetrics<float>;
+using BoardMetricsd = BoardMetrics<double>;
+using BoardMetricsf = BoardMetrics<float>;
 
 }  // namespace presentpostures
