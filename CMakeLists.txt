@@ -112,6 +112,13 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/presentpostures.pc DESTINATION ${PRESE
 
 # Each part below switches itself off, with a warning, when its dependencies are missing.
 # Examples first: the tests of the command-line program need to know whether it is built.
+# Testing is enabled before them, since examples/ registers the library examples' ctest entries.
+if(PRESENTPOSTURES_BUILD_TESTS)
+  enable_testing()
+endif()
+# Extra compile options for the slow test programs and the whole-replay example (CI's sanitizer
+# build passes -O1; docs/build.md).
+set(PRESENTPOSTURES_SLOW_TEST_FLAGS "" CACHE STRING "Compile options for the slow test programs")
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   add_subdirectory(examples)
 endif()

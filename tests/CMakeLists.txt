@@ -8,10 +8,9 @@ target_compile_features(presentpostures_catch_main PUBLIC cxx_std_17)
 # Real recordings the tests read (copied into the project, see data/README.md).
 set(PRESENTPOSTURES_TEST_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
 
-# Extra compile options for the test programs marked SLOW (whole simulated sessions, many
-# random solves). CI's sanitizer build passes -O1: at -O0 with ASan + UBSan test_replay ran
-# 266 s, at -O1 30 s, for about 80 s more compile time (README, "Build time").
-set(PRESENTPOSTURES_SLOW_TEST_FLAGS "" CACHE STRING "Compile options for the slow test programs")
+# PRESENTPOSTURES_SLOW_TEST_FLAGS (top-level CMakeLists.txt): extra options for the programs marked
+# SLOW. CI's sanitizer build passes -O1: at -O0 with ASan + UBSan test_replay ran 266 s, at -O1
+# 30 s, for about 80 s more compile time (docs/build.md).
 
 # presentpostures_add_test(NAME source... [SLOW] [LIBS lib...] [SHARDS tag...]): one test
 # program, one ctest entry; with SHARDS one entry per Catch tag (NAME_<tag>) and
