@@ -78,6 +78,7 @@ if(PRESENTPOSTURES_BUILD_EXAMPLES)
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_clock/check_resample_sync.cmake)
 endif()
 presentpostures_add_test(test_pattern test_pattern.cpp)
+presentpostures_add_test(test_ink test_ink.cpp)
 if(TARGET presentpostures::metrics)
   presentpostures_add_test(test_metrics test_metrics.cpp LIBS presentpostures::metrics)
   # A session simulated from the CMU BVH, replayed (the replay needs metrics.hpp).
