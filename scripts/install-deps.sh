@@ -13,6 +13,8 @@ packages=(
   nlohmann-json3-dev     # JSON output of the command-line program
   libxdf-dev             # independent XDF reader, tests only
   clang libclang-rt-14-dev  # libFuzzer targets in CI
+  libpugixml-dev         # InkML output of replay --ink (io/inkml.hpp)
+  chromium               # the viewer's browser tests (puppeteer-core drives it; node and npm: scripts/install-viewer.sh)
 )
 
 missing=()

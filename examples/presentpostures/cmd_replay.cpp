@@ -18,6 +18,9 @@
 // and each setup's trace at the writing frames, projected onto the board
 // plane (the truth's best-fit plane if the session has no board).
 //
+// DIR/viewer.html: the replay in 3-D in a browser, offline (docs/viewer.md);
+// --ink [--ink-setup S]: DIR/ink.inkml and DIR/ink.svg (docs/ink.md).
+//
 // traces.svg is bounded whatever the session's length: with a pattern it
 // draws each shape's first five windows; from a truth, at most
 // figure_max_points points per panel, at least 1 mm apart.
@@ -42,6 +45,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "replay_outputs_ink.hpp"
 
 namespace presentpostures::cli {
 namespace {
@@ -53,6 +57,7 @@ struct ReplayCommandOptions {
   std::string calibration;
   std::string truth;
   std::string out;
+  ReplayExtrasOptions extras;  // --ink, --ink-setup; viewer.html (replay_outputs_ink.hpp)
 };
 
 constexpr std::size_t figure_windows_per_shape = 5;
@@ -311,6 +316,9 @@ void run(const ReplayCommandOptions& options) {
   }
   const auto& setups = replay_options.setups;
   const auto frame_count = static_cast<std::size_t>(replay.frame_count());
+  ReplayExtrasOptions extras_options = options.extras;
+  extras_options.out = options.out;
+  ReplayExtras extras(replay, setups, extras_options);
 
   std::vector<std::unique_ptr<std::ofstream>> trace_files, bvh_files;
   std::vector<std::unique_ptr<io::BvhWriter<double>>> bvh;
@@ -401,6 +409,7 @@ void run(const ReplayCommandOptions& options) {
         if (frame.time >= calibrated_from) calibrated_errors[s].push_back(error);
       }
     }
+    extras.frame(frame);
     if (progress && (++done % 1000 == 0 || done == frame_count))
       std::fprintf(
           stderr, "\rreplay: frame %zu of %zu (%3.0f%%)", done, frame_count,
@@ -526,6 +535,7 @@ void run(const ReplayCommandOptions& options) {
       io::write_svg_figure(svg, truth_figure, panels, svg_options);
     }
   }
+  report.update(extras.finish(replay));
   std::ofstream(options.out + "/report.json") << report.dump(2) << '\n';
 }
 
@@ -551,6 +561,13 @@ void register_replay(CLI::App& app) {
                    "true wrist path (simulate --truth, t_ms,x,y,z): trace errors; figure without a pattern")
       ->check(CLI::ExistingFile);
   command->add_option("--out", options->out, "output directory")->required();
+  command->add_flag(
+      "--ink", options->extras.ink,
+      "digital ink from a setup's wrist trace: DIR/ink.inkml (W3C InkML), DIR/ink.svg (docs/ink.md)");
+  command
+      ->add_option("--ink-setup", options->extras.ink_setup,
+                   "the setup --ink uses (default: fused, else the first)")
+      ->check(CLI::IsMember({"K", "KW", "KWA", "fused"}));
   command->callback([options] { run(*options); });
 }
 

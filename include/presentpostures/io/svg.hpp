@@ -12,7 +12,9 @@
 #include <limits>
 #include <optional>
 #include <ostream>
+#include <presentpostures/ink.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace presentpostures::io {
@@ -31,6 +33,9 @@ struct SvgFigureOptions {
   /// The pattern's outlines are closed shapes (a board pattern); false draws
   /// them as open paths (a recorded truth path).
   bool closed_pattern = true;
+  /// Board area shown (lowest, highest corner) before the margin; default:
+  /// the pattern's bounding box.
+  std::optional<std::pair<Eigen::Vector2d, Eigen::Vector2d>> view;
 };
 
 /// Writes the figure. `pattern` holds the pattern's outlines (board
@@ -45,7 +50,11 @@ inline void write_svg_figure(std::ostream& out, const std::vector<std::vector<Ei
       low = low.cwiseMin(p);
       high = high.cwiseMax(p);
     }
-  if (!low.allFinite()) {
+  if (options.view) {
+    low = options.view->first;
+    high = options.view->second;
+  }
+  if (!low.allFinite() || !high.allFinite()) {
     low = Eigen::Vector2d(-1, -1);
     high = Eigen::Vector2d(1, 1);
   }
@@ -108,6 +117,32 @@ inline void write_svg_figure(std::ostream& out, const std::vector<std::vector<Ei
     }
   }
   out << "</svg>\n";
+}
+
+/// Digital ink (ink.hpp strokes) over the board pattern: one panel, one
+/// polyline per stroke; `pattern` as in write_svg_figure (empty: the view
+/// is the strokes' bounding box plus the margin).
+template <class Scalar>
+void write_svg_ink(std::ostream& out, const std::vector<std::vector<Eigen::Vector2d>>& pattern,
+                   const std::vector<InkStroke<Scalar>>& strokes, const std::string& title = "ink",
+                   SvgFigureOptions options = {}) {
+  SvgPanel panel{title, {}, "#1f3a93"};
+  for (const auto& stroke : strokes) {
+    panel.polylines.emplace_back();
+    for (const auto& p : stroke.points) panel.polylines.back().push_back(p.board.template cast<double>());
+  }
+  options.stroke_px = std::max(options.stroke_px, 1.5);
+  if (pattern.empty()) {
+    Eigen::Vector2d low = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity()), high = -low;
+    for (const auto& line : panel.polylines)
+      for (const auto& p : line)
+        if (p.allFinite()) {
+          low = low.cwiseMin(p);
+          high = high.cwiseMax(p);
+        }
+    if (low.allFinite()) options.view = std::pair{low, high};
+  }
+  write_svg_figure(out, pattern, {panel}, options);
 }
 
 }  // namespace presentpostures::io

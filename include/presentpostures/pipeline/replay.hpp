@@ -140,6 +140,8 @@ struct ReplayFrame {
   std::vector<std::optional<kinect_v2::BodyPose<double>>> body;
   /// Kinect tracking state of the dominant wrist at this frame (the worse of the bracketing frames).
   kinect_v2::TrackingState wrist_state = kinect_v2::TrackingState::NotTracked;
+  /// Every joint's tracking state, the same way (JointType order).
+  std::array<kinect_v2::TrackingState, kinect_v2::joint_count> joint_state{};
   /// Watch-only sessions (Replay::watch_only()): per watch (Replay::watches() order)
   /// its own orientation earth_q_sensor, resampled; nullopt outside its samples.
   std::vector<std::optional<Quaterniond>> watch_orientation;
@@ -595,6 +597,7 @@ class Replay {
                                        ? std::optional<Quaterniond>(f.q[raw_watch_channel + w])
                                        : std::nullopt;
       out.wrist_state = states[wrist];
+      out.joint_state = states;
       const bool keep = table && find_shapes(f.time);
       const bool watches_worn = f.time > watches_worn_from;
       for (std::size_t s = 0; s < setups; ++s) {
