@@ -19,6 +19,7 @@ add_executable(presentpostures_cli
   presentpostures/cmd_receive.cpp
   presentpostures/cmd_replay.cpp
   presentpostures/replay_outputs_ink.cpp
+  presentpostures/viewer_page.cpp
   presentpostures/cmd_send.cpp
   presentpostures/cmd_simulate.cpp
   presentpostures/cmd_sync.cpp)
@@ -42,3 +43,19 @@ target_link_libraries(presentpostures_cli PRIVATE presentpostures::presentpostur
                                                   CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads pugixml::pugixml
                                                   presentpostures::metrics)
 install(TARGETS presentpostures_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# The live view (live --view-port): the viewer page over HTTP and frames and strokes over WebSocket
+# (adapters/ws_view.hpp: websocketpp, Debian libwebsocketpp-dev, over Boost.Asio, libboost-dev).
+find_path(PRESENTPOSTURES_WEBSOCKETPP_INCLUDE websocketpp/server.hpp)
+find_package(Boost 1.66 QUIET)
+if(PRESENTPOSTURES_WEBSOCKETPP_INCLUDE AND Boost_FOUND)
+  # A synthetic presenter streamed by the live view, for the browser test tests/viewer/viewer_live.mjs.
+  add_executable(viewer_live_server ${PROJECT_SOURCE_DIR}/tests/viewer/viewer_live_server.cpp
+                                    presentpostures/live_view.cpp presentpostures/viewer_page.cpp)
+  target_include_directories(viewer_live_server PRIVATE presentpostures ${CMAKE_CURRENT_BINARY_DIR}/generated)
+  target_compile_definitions(viewer_live_server PRIVATE PRESENTPOSTURES_THREE_JS="${PRESENTPOSTURES_THREE_JS}")
+  target_link_libraries(viewer_live_server PRIVATE presentpostures::presentpostures presentpostures_strict_warnings
+                                                   nlohmann_json::nlohmann_json Threads::Threads Boost::headers)
+else()
+  message(STATUS "websocketpp or Boost not found (Debian libwebsocketpp-dev libboost-dev): live --view-port is off")
+endif()

@@ -131,3 +131,24 @@ if(PRESENTPOSTURES_WEBSOCKETPP_INCLUDE AND Boost_FOUND)
 else()
   message(STATUS "websocketpp or Boost not found (Debian libwebsocketpp-dev libboost-dev): test_ws_view is off")
 endif()
+if(PRESENTPOSTURES_BUILD_EXAMPLES)
+  # viewer.html in headless Chromium (tests/viewer/viewer_replay.mjs, docs/viewer.md). Needs node and
+  # viewer/node_modules (bash scripts/install-viewer.sh); without them the test fails, it never skips.
+  find_program(PRESENTPOSTURES_NODE node)
+  if(PRESENTPOSTURES_NODE)
+    add_test(NAME viewer_replay
+             COMMAND ${PRESENTPOSTURES_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/viewer/viewer_replay.mjs
+                     $<TARGET_FILE:presentpostures_cli> ${CMAKE_CURRENT_BINARY_DIR}/viewer_replay)
+  else()
+    add_test(NAME viewer_replay COMMAND sh -c "echo 'viewer_replay: node not found' >&2; exit 1")
+  endif()
+  set_tests_properties(viewer_replay PROPERTIES TIMEOUT 900)
+  # The live view: frames and strokes over WebSocket into the page (tests/viewer/viewer_live.mjs).
+  if(PRESENTPOSTURES_NODE AND PRESENTPOSTURES_WEBSOCKETPP_INCLUDE AND Boost_FOUND)
+    add_test(NAME viewer_live COMMAND ${PRESENTPOSTURES_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/viewer/viewer_live.mjs
+                                      $<TARGET_FILE:viewer_live_server> ${CMAKE_CURRENT_BINARY_DIR}/viewer_live)
+  else()
+    add_test(NAME viewer_live COMMAND sh -c "echo 'viewer_live: node, websocketpp or Boost not found' >&2; exit 1")
+  endif()
+  set_tests_properties(viewer_live PROPERTIES TIMEOUT 600)
+endif()

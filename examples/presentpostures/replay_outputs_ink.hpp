@@ -37,8 +37,4 @@ class ReplayExtras {
   std::unique_ptr<State> state_;
 };
 
-/// The viewer page with `data` (docs/viewer.md) inlined, or nullopt with the
-/// reason when three.js is not installed (scripts/install-viewer.sh).
-std::optional<std::string> viewer_page(const nlohmann::json& data, std::string& why_not);
-
 }  // namespace presentpostures::cli

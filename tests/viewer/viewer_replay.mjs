@@ -2,9 +2,10 @@
 //   node viewer_replay.mjs PRESENTPOSTURES_CLI WORK_DIR
 // Simulates a short session, replays it with --ink, opens viewer.html in
 // headless Chromium (puppeteer-core, viewer/node_modules) and checks: no
-// console errors; the trace point and wrist joint the page holds at chosen
-// times equal trace_<setup>.csv's rows; the held joints keep the replay's
-// bone lengths; the 3-D canvas shows the skeleton's and the ink's colours,
+// console errors; at chosen times the trace point the page holds equals
+// trace_<setup>.csv's row and every joint equals the forward kinematics of
+// motion_<setup>.bvh's row (1 mm quantisation); the held joints keep the
+// replay's bone lengths; the 3-D canvas shows the skeleton's and the ink's colours,
 // and no ink before the first stroke. Exits non-zero on any failure,
 // including a missing node_modules (never a silent pass).
 import {execFileSync} from 'node:child_process';
@@ -44,6 +45,64 @@ function readTrace(setup) {
   return rows;
 }
 
+// An independent oracle for every joint: forward kinematics of motion_<setup>.bvh (the BVH writer's
+// output: offsets in metres, ZYX Euler channels in degrees, local rotations, row = replay frame;
+// a BVH joint is its bone's base, the Kinect joint its tip).
+function readBvh(setup) {
+  const text = fs.readFileSync(path.join(out, `motion_${setup}.bvh`), 'utf8');
+  const [hierarchy, motion] = text.split('MOTION');
+  const joints = [];
+  const stack = [];
+  let last = null;
+  for (const raw of hierarchy.split('\n')) {
+    const line = raw.trim();
+    const m = line.match(/^(ROOT|JOINT) (\S+)/);
+    if (m) { last = {name: m[2], parent: stack.length ? stack[stack.length - 1] : -1, offset: null, channels: []}; joints.push(last); }
+    else if (line.startsWith('End Site')) last = {end: joints[stack[stack.length - 1]], channels: []};
+    else if (line === '{') stack.push(last.end ? -1 : joints.indexOf(last));
+    else if (line === '}') stack.pop();
+    else if (line.startsWith('OFFSET') && last) {
+      const offset = line.split(/\s+/).slice(1).map(Number);
+      if (last.end) last.end.endOffset = offset; else last.offset = offset;
+    }
+    else if (line.startsWith('CHANNELS') && last) last.channels = line.split(/\s+/).slice(2);
+  }
+  const rows = motion.trim().split('\n').slice(2).map((r) => r.trim().split(/\s+/).map(Number));
+  return {joints, rows};
+}
+const rotation = (axis, degrees) => {
+  const a = degrees * Math.PI / 180, c = Math.cos(a), s = Math.sin(a);
+  if (axis === 'X') return [[1, 0, 0], [0, c, -s], [0, s, c]];
+  if (axis === 'Y') return [[c, 0, s], [0, 1, 0], [-s, 0, c]];
+  return [[c, -s, 0], [s, c, 0], [0, 0, 1]];
+};
+const mul = (a, b) => a.map((r) => [0, 1, 2].map((j) => r[0] * b[0][j] + r[1] * b[1][j] + r[2] * b[2][j]));
+const apply = (m, v) => m.map((r) => r[0] * v[0] + r[1] * v[1] + r[2] * v[2]);
+function bvhPositions(bvh, row) {
+  const values = bvh.rows[row];
+  let k = 0;
+  const global = [], position = [], byName = {};
+  bvh.joints.forEach((joint, i) => {
+    let local = [[1, 0, 0], [0, 1, 0], [0, 0, 1]];
+    let translation = joint.offset;
+    for (const channel of joint.channels) {
+      const v = values[k++];
+      if (channel.endsWith('position')) { if (channel[0] === 'X') translation = [v, translation[1], translation[2]]; else if (channel[0] === 'Y') translation = [translation[0], v, translation[2]]; else translation = [translation[0], translation[1], v]; }
+      else local = mul(local, rotation(channel[0], v));
+    }
+    const p = joint.parent;
+    global[i] = p < 0 ? local : mul(global[p], local);
+    position[i] = p < 0 ? translation : apply(global[p], translation).map((c, a) => c + position[p][a]);
+  });
+  // A BVH joint sits at its bone's base; a Kinect joint is the bone's tip: a child's base or the End Site.
+  bvh.joints.forEach((joint, i) => {
+    const child = bvh.joints.findIndex((c) => c.parent === i);
+    byName[joint.name] = child >= 0 ? position[child]
+        : apply(global[i], joint.endOffset).map((c, a) => c + position[i][a]);
+  });
+  return byName;
+}
+
 const browser = await puppeteer.launch({
   executablePath: '/usr/bin/chromium',
   headless: true,
@@ -71,7 +130,6 @@ try {
   const setups = Object.keys(report.frames_without_trace);
   const lengths = report.bone_lengths_m;
   const data = await page.evaluate(() => JSON.parse(document.getElementById('viewer-data').textContent).joints);
-  const wristIndex = data.indexOf('WristRight');
   let compared = 0;
   for (const fraction of [0.4, 0.6, 0.8]) {
     const wanted = await page.evaluate((f) => viewer.timeMs(Math.floor(f * viewer.frameCount())), fraction);
@@ -83,10 +141,19 @@ try {
       if (!row || !held) { problems.push(`no row or no held joints for ${setup} at ${shown}`); continue; }
       const tracePoint = held[held.length - 1];
       if (Number.isNaN(row[0])) { if (tracePoint !== null) problems.push(`${setup} at ${shown}: page has a trace point, CSV none`); continue; }
-      for (const [what, p] of [['trace point', tracePoint], ['wrist joint', held[wristIndex]]]) {
-        const error = p ? Math.max(...p.map((c, a) => Math.abs(c - row[a]))) : Infinity;
-        if (!(error <= 0.0005 + 1e-9)) problems.push(`${setup} ${what} at ${shown} ms: off by ${error} m`);
-      }
+      const error = tracePoint ? Math.max(...tracePoint.map((c, a) => Math.abs(c - row[a]))) : Infinity;
+      if (!(error <= 0.0005 + 1e-9)) problems.push(`${setup} trace point at ${shown} ms: off by ${error} m`);
+      // Every joint against the BVH's forward kinematics at the same replay frame.
+      const bvh = readBvh(setup);
+      const bvhRow = Math.round((shown - report.first_frame_ms) / report.frame_ms);
+      const expected = bvhPositions(bvh, bvhRow);
+      let worst = 0, worstJoint = '';
+      data.forEach((name, j) => {
+        if (!expected[name] || !held[j]) { worst = Infinity; return; }
+        const e = Math.max(...held[j].map((c, a) => Math.abs(c - expected[name][a])));
+        if (e > worst) { worst = e; worstJoint = name; }
+      });
+      if (!(worst <= 0.0005 + 1e-6)) problems.push(`${setup} joints at ${shown} ms: off the BVH's by up to ${worst} m (${worstJoint})`);
       for (const [name, length] of Object.entries(lengths)) {
         const j = data.indexOf(name);
         const parent = await page.evaluate((jj) => JSON.parse(document.getElementById('viewer-data').textContent).parents[jj], j);
