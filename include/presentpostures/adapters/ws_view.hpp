@@ -60,8 +60,9 @@ class WsViewServer {
     if (error)
       throw std::runtime_error("ws_view: cannot listen on port " + std::to_string(port) + ": " +
                                error.message());
-    port_ = server_.get_local_endpoint(error).port();
-    if (error) throw std::runtime_error("ws_view: no local endpoint: " + error.message());
+    boost::system::error_code endpoint_error;
+    port_ = server_.get_local_endpoint(endpoint_error).port();
+    if (endpoint_error) throw std::runtime_error("ws_view: no local endpoint: " + endpoint_error.message());
     server_.start_accept(error);
     if (error) throw std::runtime_error("ws_view: cannot accept: " + error.message());
     thread_ = std::thread([this] { server_.run(); });
