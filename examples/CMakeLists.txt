@@ -42,6 +42,12 @@ target_compile_definitions(presentpostures_cli PRIVATE PRESENTPOSTURES_THREE_JS=
 target_link_libraries(presentpostures_cli PRIVATE presentpostures::presentpostures presentpostures_strict_warnings
                                                   CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads pugixml::pugixml
                                                   presentpostures::metrics)
+if(TARGET presentpostures_osc)
+  # KinectV2-OSC in, VMC out: the send-kinect and live commands (liblo).
+  target_sources(presentpostures_cli PRIVATE presentpostures/cmd_live.cpp presentpostures/cmd_send_kinect.cpp)
+  target_link_libraries(presentpostures_cli PRIVATE presentpostures_osc)
+  target_compile_definitions(presentpostures_cli PRIVATE PRESENTPOSTURES_HAVE_OSC)
+endif()
 install(TARGETS presentpostures_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # The live view (live --view-port): the viewer page over HTTP and frames and strokes over WebSocket

@@ -70,12 +70,30 @@ if(PRESENTPOSTURES_BUILD_EXAMPLES)
                      ${PRESENTPOSTURES_TEST_DATA_DIR}/android_rotvec_digit0.csv ${mode})
   endforeach()
 endif()
+find_program(PRESENTPOSTURES_OSCDUMP oscdump)  # liblo-tools: the independent OSC decoder
+if(PRESENTPOSTURES_BUILD_EXAMPLES AND TARGET presentpostures_osc AND PRESENTPOSTURES_OSCDUMP)
+  # send + send-kinect -> live --record --vmc -> oscdump, a watch silent for 5 s, then replay (cli/live_loopback.sh).
+  add_test(NAME cli_live_loopback
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/live_loopback.sh $<TARGET_FILE:presentpostures_cli>
+                   ${PRESENTPOSTURES_OSCDUMP} ${PROJECT_SOURCE_DIR}/examples/data/session_setting2.xdf)
+  set_tests_properties(cli_live_loopback PROPERTIES TIMEOUT 600)
+endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   # `presentpostures resample` and `sync` on good and malformed inputs (exit codes, formats).
   add_test(NAME cli_resample_sync
            COMMAND ${CMAKE_COMMAND} -DPROGRAM=$<TARGET_FILE:presentpostures_cli>
                    -DWORK=${CMAKE_CURRENT_BINARY_DIR}/cli_resample_sync
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_clock/check_resample_sync.cmake)
+endif()
+if(TARGET presentpostures_osc)
+  # KinectV2-OSC in and VMC out (liblo); test_vmc decodes with liblo's oscdump (liblo-tools).
+  presentpostures_add_test(test_kinect_osc test_kinect_osc.cpp LIBS presentpostures_osc)
+  if(PRESENTPOSTURES_OSCDUMP)
+    presentpostures_add_test(test_vmc test_vmc.cpp LIBS presentpostures_osc)
+    target_compile_definitions(test_vmc PRIVATE PRESENTPOSTURES_OSCDUMP="${PRESENTPOSTURES_OSCDUMP}")
+  else()
+    message(STATUS "presentpostures: oscdump not found (Debian liblo-tools): test_vmc is not built")
+  endif()
 endif()
 presentpostures_add_test(test_pattern test_pattern.cpp)
 presentpostures_add_test(test_ink test_ink.cpp)
@@ -87,6 +105,9 @@ if(TARGET presentpostures::metrics)
   find_package(nlohmann_json 3 REQUIRED)
   presentpostures_add_test(test_replay test_replay.cpp SLOW LIBS presentpostures::metrics nlohmann_json::nlohmann_json
                            SHARDS fusion auto_calibration setting2 table1)
+  # The online pipeline: deadlines, presenter, calibration states, memory, loopback pacing.
+  presentpostures_add_test(test_live test_live.cpp SLOW
+                           LIBS presentpostures::metrics nlohmann_json::nlohmann_json Threads::Threads)
 endif()
 if(PRESENTPOSTURES_BUILD_EXAMPLES)
   add_subdirectory(cli)
