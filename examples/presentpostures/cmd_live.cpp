@@ -52,6 +52,9 @@
 
 #include "commands.hpp"
 #include "live_udp.hpp"
+#ifdef PRESENTPOSTURES_HAVE_LIVE_VIEW
+#include "live_view.hpp"
+#endif
 
 namespace presentpostures::cli {
 namespace {
@@ -72,6 +75,7 @@ struct LiveCommandOptions {
   double countdown_s = 3;
   double pose_s = 2;
   bool no_calibration = false;
+  int view_port = -1;  ///< --view-port: serve the viewer (docs/viewer.md); -1: off
 };
 
 const InputPosition command_line{"command line", std::nullopt, std::nullopt, std::nullopt};
@@ -152,6 +156,48 @@ class VmcSink : public FrameSink {
 };
 
 /// DIR/trace_<setup>.csv per setup: t_ms,x,y,z (the wrist; nan without a trace point).
+#ifdef PRESENTPOSTURES_HAVE_LIVE_VIEW
+/// --view-port: the viewer page over HTTP, frames and ink strokes over WebSocket (live_view.hpp).
+class ViewSink : public FrameSink {
+ public:
+  ViewSink(const LiveViewOptions& options, const pipeline::LivePipeline& live,
+           const std::vector<Setup>& setups, std::size_t ink_setup)
+      : view_(names(setups), live.skeleton(), live.events().board,
+              live.events().pattern ? &*live.events().pattern : nullptr, ink_setup, options) {
+    std::fprintf(stderr, "presentpostures: viewer at http://%s:%u/\n",
+                 options.any_interface ? "HOST" : "127.0.0.1", static_cast<unsigned>(view_.port()));
+  }
+  void on_frame(const pipeline::LiveFrame& frame, const pipeline::LivePipeline&, Nanoseconds) override {
+    std::vector<std::optional<std::vector<Eigen::Vector3d>>> joints;
+    std::vector<std::optional<Eigen::Vector3d>> trace;
+    for (const pipeline::SetupOutput& out : frame.setups) {
+      std::optional<std::vector<Eigen::Vector3d>> positions(std::in_place);
+      for (const auto& p : out.joint_position)
+        if (p)
+          positions->push_back(*p);
+        else
+          positions.reset();
+      joints.push_back(positions && positions->size() == kinect_v2::joint_count ? positions : std::nullopt);
+      trace.push_back(out.wrist.position);
+    }
+    view_.frame(frame.time, joints, trace, frame.joint_state);
+  }
+  std::string status() override {
+    return "viewer: " + std::to_string(view_.clients()) + " clients, " + std::to_string(view_.frames_sent()) +
+           " frames, " + std::to_string(view_.strokes_sent()) + " strokes sent";
+  }
+  void close() override { view_.finish(); }
+
+ private:
+  static std::vector<std::string> names(const std::vector<Setup>& setups) {
+    std::vector<std::string> out;
+    for (const Setup s : setups) out.push_back(to_string(s));
+    return out;
+  }
+  LiveView view_;
+};
+#endif
+
 class TraceSink : public FrameSink {
  public:
   TraceSink(const std::string& directory, const std::vector<Setup>& setups) {
@@ -352,6 +398,14 @@ void run(const LiveCommandOptions& options) {
   std::vector<std::unique_ptr<FrameSink>> sinks;
   if (vmc_to) sinks.push_back(std::make_unique<VmcSink>(*vmc_to, chosen_index));
   if (!options.out.empty()) sinks.push_back(std::make_unique<TraceSink>(options.out, setups));
+#ifdef PRESENTPOSTURES_HAVE_LIVE_VIEW
+  if (options.view_port >= 0) {
+    LiveViewOptions view;
+    view.port = static_cast<std::uint16_t>(options.view_port);
+    view.any_interface = options.bind == "0.0.0.0";
+    sinks.push_back(std::make_unique<ViewSink>(view, live, setups, chosen_index));
+  }
+#endif
 
   // Roles: given, or by order of appearance.
   std::vector<std::string> role_of(2);
@@ -558,6 +612,14 @@ void register_live(CLI::App& app) {
   command->add_option("--pose-s", options->pose_s, "how long each calibration pose is held")
       ->capture_default_str();
   command->add_flag("--no-calibration", options->no_calibration, "skip the guided calibration poses");
+#ifdef PRESENTPOSTURES_HAVE_LIVE_VIEW
+  command
+      ->add_option(
+          "--view-port", options->view_port,
+          "serve the 3-D viewer on this TCP port (0: any, printed) and stream frames and the --setup's "
+          "ink to it (docs/viewer.md)")
+      ->check(CLI::Range(0, 65535));
+#endif
   command->callback([options] { run(*options); });
 }
 
