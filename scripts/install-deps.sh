@@ -13,14 +13,14 @@ packages=(
   nlohmann-json3-dev     # JSON output of the command-line program
   libxdf-dev             # independent XDF reader, tests only
   clang libclang-rt-14-dev  # libFuzzer targets in CI
-<<<<<<< HEAD
   doxygen                # API reference (docs/Doxyfile), CI
   g++-mingw-w64-x86-64   # Windows cross-compile of the core tests (scripts/mingw_tests.sh), CI
   wine64                 # runs those Windows tests, CI
-=======
   liblo-dev              # OSC (KinectV2-OSC in, VMC out): adapters/kinect_osc.hpp, adapters/vmc.hpp; optional
   liblo-tools            # oscdump, the independent OSC decoder the VMC tests read
->>>>>>> live-io
+  libpugixml-dev         # InkML output of replay --ink (io/inkml.hpp)
+  chromium               # the viewer's browser tests (puppeteer-core drives it; node and npm: scripts/install-viewer.sh)
+  libwebsocketpp-dev libboost-dev  # the live viewer's HTTP + WebSocket server (adapters/ws_view.hpp)
 )
 
 missing=()

@@ -104,6 +104,7 @@ if(TARGET presentpostures_osc)
   endif()
 endif()
 presentpostures_add_test(test_pattern test_pattern.cpp)
+presentpostures_add_test(test_ink test_ink.cpp)
 if(TARGET presentpostures::metrics)
   presentpostures_add_test(test_metrics test_metrics.cpp LIBS presentpostures::metrics)
   # The same tests through nanoflann's 1.5+ API (SearchParameters): by default a stand-in written
@@ -161,4 +162,40 @@ endif()
 add_subdirectory(consumer)
 if(PRESENTPOSTURES_BUILD_FUZZERS)
   add_subdirectory(fuzz)
+endif()
+# InkML and SVG ink writers (io/inkml.hpp needs pugixml, Debian libpugixml-dev).
+find_package(pugixml QUIET)
+if(TARGET pugixml::pugixml)
+  presentpostures_add_test(test_ink_io test_ink_io.cpp LIBS pugixml::pugixml)
+else()
+  message(STATUS "pugixml not found (Debian libpugixml-dev): test_ink_io and replay --ink are off")
+endif()
+# The live viewer's HTTP + WebSocket server (adapters/ws_view.hpp: Debian libwebsocketpp-dev, libboost-dev).
+find_path(PRESENTPOSTURES_WEBSOCKETPP_INCLUDE websocketpp/server.hpp)
+find_package(Boost 1.66 QUIET)
+if(PRESENTPOSTURES_WEBSOCKETPP_INCLUDE AND Boost_FOUND)
+  presentpostures_add_test(test_ws_view test_ws_view.cpp LIBS Threads::Threads Boost::headers)
+else()
+  message(STATUS "websocketpp or Boost not found (Debian libwebsocketpp-dev libboost-dev): test_ws_view is off")
+endif()
+if(PRESENTPOSTURES_BUILD_EXAMPLES)
+  # viewer.html in headless Chromium (tests/viewer/viewer_replay.mjs, docs/viewer.md). Needs node and
+  # viewer/node_modules (bash scripts/install-viewer.sh); without them the test fails, it never skips.
+  find_program(PRESENTPOSTURES_NODE node)
+  if(PRESENTPOSTURES_NODE)
+    add_test(NAME viewer_replay
+             COMMAND ${PRESENTPOSTURES_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/viewer/viewer_replay.mjs
+                     $<TARGET_FILE:presentpostures_cli> ${CMAKE_CURRENT_BINARY_DIR}/viewer_replay)
+  else()
+    add_test(NAME viewer_replay COMMAND sh -c "echo 'viewer_replay: node not found' >&2; exit 1")
+  endif()
+  set_tests_properties(viewer_replay PROPERTIES TIMEOUT 900)
+  # The live view: frames and strokes over WebSocket into the page (tests/viewer/viewer_live.mjs).
+  if(PRESENTPOSTURES_NODE AND PRESENTPOSTURES_WEBSOCKETPP_INCLUDE AND Boost_FOUND)
+    add_test(NAME viewer_live COMMAND ${PRESENTPOSTURES_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/viewer/viewer_live.mjs
+                                      $<TARGET_FILE:viewer_live_server> ${CMAKE_CURRENT_BINARY_DIR}/viewer_live)
+  else()
+    add_test(NAME viewer_live COMMAND sh -c "echo 'viewer_live: node, websocketpp or Boost not found' >&2; exit 1")
+  endif()
+  set_tests_properties(viewer_live PROPERTIES TIMEOUT 600)
 endif()

@@ -191,6 +191,8 @@ struct ReplayFrame {
   std::vector<std::optional<kinect_v2::BodyPose<double>>> body;
   /// Kinect tracking state of the dominant wrist at this frame (the worse of the bracketing frames).
   kinect_v2::TrackingState wrist_state = kinect_v2::TrackingState::NotTracked;
+  /// Every joint's tracking state, the same way (JointType order).
+  std::array<kinect_v2::TrackingState, kinect_v2::joint_count> joint_state{};
   /// Watch-only sessions (Replay::watch_only()): per watch (Replay::watches() order)
   /// its own orientation earth_q_sensor, resampled; nullopt outside its samples.
   std::vector<std::optional<Quaterniond>> watch_orientation;
@@ -833,6 +835,7 @@ class Replay {
       for (std::size_t s = 0; s < setups; ++s)
         out.trace[s] = {std::nullopt, no_parent, TraceProblem::anchor_position_missing, no_parent};
       out.wrist_state = kinect_v2::TrackingState::NotTracked;
+      out.joint_state.fill(kinect_v2::TrackingState::NotTracked);
       out.watch_orientation.assign(watch_only() ? watches_.size() : 0, std::nullopt);
       emit(k);
     };
@@ -846,6 +849,10 @@ class Replay {
           out.body[s] = std::move(frame.setups[s].body);
         }
         out.wrist_state = frame.presenter ? frame.joint_state[wrist] : kinect_v2::TrackingState::NotTracked;
+        if (frame.presenter)
+          out.joint_state = frame.joint_state;
+        else
+          out.joint_state.fill(kinect_v2::TrackingState::NotTracked);
         out.watch_orientation.clear();
         if (watch_only())
           for (const auto& watch : frame.watches) out.watch_orientation.push_back(watch.earth_q_sensor);
