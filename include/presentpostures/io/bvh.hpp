@@ -44,6 +44,7 @@
 #include <optional>
 #include <ostream>
 #include <presentpostures/error.hpp>
+#include <presentpostures/io/validate.hpp>
 #include <presentpostures/quaternion.hpp>
 #include <presentpostures/skeleton.hpp>
 #include <presentpostures/time.hpp>
@@ -326,6 +327,10 @@ struct BvhMotion {
 
 namespace detail {
 
+/// The largest |number| in a BVH file (offsets and positions in file units, rotations in
+/// degrees): forward kinematics and bone lengths then stay far from overflow, even in float.
+inline constexpr double max_bvh_value = InputLimits::max_position_m;
+
 /// Whitespace-separated tokens with their positions; braces are tokens of their own.
 class BvhTokens {
  public:
@@ -382,8 +387,9 @@ class BvhTokens {
     if (first != last && *first == '+') ++first;
     const auto [end, error] = std::from_chars(first, last, value);
     if (token.text.empty() || error != std::errc() || end != last || !std::isfinite(value) ||
-        std::abs(value) > static_cast<double>(std::numeric_limits<Scalar>::max()))
-      fail(token, std::string("expected a finite number (") + what + "), found " + quoted(token.text));
+        std::abs(value) > max_bvh_value)
+      fail(token,
+           std::string("expected a finite number within +-1e6 (") + what + "), found " + quoted(token.text));
     return static_cast<Scalar>(value);
   }
 
@@ -543,12 +549,17 @@ BvhMotion<Scalar> parse_bvh(std::string_view text, const std::string& source) {
         time_token.text.data(), time_token.text.data() + time_token.text.size(), motion.frame_time_s);
     if (time_token.text.empty() || error != std::errc() ||
         end != time_token.text.data() + time_token.text.size() || !(motion.frame_time_s > 0) ||
-        !std::isfinite(motion.frame_time_s))
-      tokens.fail(time_token, "expected a positive frame time (seconds), found " +
+        !std::isfinite(motion.frame_time_s) || motion.frame_time_s * 1e9 < InputLimits::min_frame_ns ||
+        motion.frame_time_s * 1e9 > InputLimits::max_frame_ns)
+      tokens.fail(time_token, "expected a positive frame time of 0.0001 to 10 seconds, found " +
                                   detail::BvhTokens::quoted(time_token.text));
   }
   // Each value needs at least one character and one separator.
   const std::size_t n = motion.channel_count;
+  // Without channels no byte of the file stands for a frame: one pose at most.
+  if (n == 0 && frames > 1)
+    tokens.fail(frames_token, "Frames: " + std::to_string(frames) +
+                                  " but the hierarchy has no channels (at most 1 frame without motion data)");
   if (n > 0 && frames > (tokens.remaining() + 1) / (2 * n))
     tokens.fail(frames_token, "Frames: " + std::to_string(frames) + " rows of " + std::to_string(n) +
                                   " values cannot fit in the " + std::to_string(tokens.remaining()) +
@@ -575,9 +586,9 @@ BvhMotion<Scalar> parse_bvh(std::string_view text, const std::string& source) {
       if (*first == '+') ++first;
       const auto [end, error] = std::from_chars(first, last, value);
       if (error != std::errc() || end != last || !std::isfinite(value) ||
-          std::abs(value) > static_cast<double>(std::numeric_limits<Scalar>::max()))
-        tokens.fail(
-            peek, "expected a finite number in " + where + ", found " + detail::BvhTokens::quoted(peek.text));
+          std::abs(value) > detail::max_bvh_value)
+        tokens.fail(peek, "expected a finite number within +-1e6 in " + where + ", found " +
+                              detail::BvhTokens::quoted(peek.text));
       motion.values.push_back(static_cast<Scalar>(value));
     }
   }

@@ -14,6 +14,7 @@
 #include <istream>
 #include <limits>
 #include <presentpostures/error.hpp>
+#include <presentpostures/io/validate.hpp>
 #include <presentpostures/time.hpp>
 #include <string>
 #include <string_view>
@@ -95,7 +96,8 @@ inline bool parse_decimal_ms(std::string_view text, Nanoseconds& value) {
 inline std::string format_decimal_ms(Nanoseconds t) {
   const std::int64_t ns = t.count();
   // Work in unsigned so that the most negative value has a magnitude.
-  const std::uint64_t magnitude = ns < 0 ? 0 - static_cast<std::uint64_t>(ns) : static_cast<std::uint64_t>(ns);
+  const std::uint64_t magnitude =
+      ns < 0 ? 0 - static_cast<std::uint64_t>(ns) : static_cast<std::uint64_t>(ns);
   std::string fraction = std::to_string(magnitude % 1000000);
   fraction.insert(0, 6 - fraction.size(), '0');
   return (ns < 0 ? "-" : "") + std::to_string(magnitude / 1000000) + "." + fraction;
@@ -120,8 +122,9 @@ class CsvReader {
     if (header_ != expected) {
       std::string wanted;
       for (const auto& name : expected) wanted += (wanted.empty() ? "" : ",") + name;
-      throw InputError({source_, line_, std::nullopt, std::nullopt},
-                       "expected header '" + wanted + "', got '" + std::string(detail::trim(line_text_)) + "'");
+      throw InputError(
+          {source_, line_, std::nullopt, std::nullopt},
+          "expected header '" + wanted + "', got '" + printable_excerpt(detail::trim(line_text_)) + "'");
     }
   }
 
@@ -138,9 +141,9 @@ class CsvReader {
     while (next_line()) {
       if (detail::trim(line_text_).empty()) continue;
       if (!header_.empty() && fields_.size() != header_.size())
-        throw InputError({source_, line_, std::nullopt, std::nullopt},
-                         "expected " + std::to_string(header_.size()) + " columns, got " +
-                             std::to_string(fields_.size()));
+        throw InputError(
+            {source_, line_, std::nullopt, std::nullopt},
+            "expected " + std::to_string(header_.size()) + " columns, got " + std::to_string(fields_.size()));
       return true;
     }
     return false;
@@ -152,22 +155,39 @@ class CsvReader {
   /// The field as a double; throws naming line and column when it is not a number.
   double number(std::size_t index) const {
     double value = 0;
-    if (!parse_double(field(index), value)) fail(index, "not a number: '" + std::string(field(index)) + "'");
+    if (!parse_double(field(index), value))
+      fail(index, "not a number: '" + printable_excerpt(field(index)) + "'");
     return value;
   }
 
   /// The field as a finite double.
   double finite_number(std::size_t index) const {
     const double value = number(index);
-    if (!std::isfinite(value)) fail(index, "not a finite number: '" + std::string(field(index)) + "'");
+    if (!std::isfinite(value)) fail(index, "not a finite number: '" + printable_excerpt(field(index)) + "'");
     return value;
+  }
+
+  /// The field as a position coordinate in metres (check_position_m: finite, within +-1e6 m).
+  double position_m(std::size_t index) const {
+    return check_position_m(finite_number(index), {source_, line_, index + 1, std::nullopt},
+                            "column " + std::to_string(index + 1));
   }
 
   /// The field as exact integer nanoseconds from decimal milliseconds.
   Nanoseconds milliseconds(std::size_t index) const {
     Nanoseconds value{};
     if (!parse_decimal_ms(field(index), value))
-      fail(index, "not a decimal number of milliseconds: '" + std::string(field(index)) + "'");
+      fail(index, "not a decimal number of milliseconds: '" + printable_excerpt(field(index)) + "'");
+    return value;
+  }
+
+  /// The field as a time in decimal milliseconds within +-InputLimits::max_time_s (1e9 s), so that
+  /// differences of two times (offsets, spans) cannot overflow int64 nanoseconds.
+  Nanoseconds time_ms(std::size_t index) const {
+    const Nanoseconds value = milliseconds(index);
+    constexpr auto max_ns = static_cast<std::int64_t>(InputLimits::max_time_s * 1e9);
+    if (value.count() > max_ns || value.count() < -max_ns)
+      fail(index, "time " + printable_excerpt(field(index)) + " ms is beyond +-1e12 ms (1e9 s)");
     return value;
   }
 
@@ -177,10 +197,10 @@ class CsvReader {
     std::int64_t value = 0;
     const auto [end, error] = std::from_chars(text.data(), text.data() + text.size(), value);
     if (error != std::errc() || end != text.data() + text.size() || text.empty())
-      fail(index, "not an integer: '" + std::string(text) + "'");
+      fail(index, "not an integer: '" + printable_excerpt(text) + "'");
     if (value < min || value > max)
       fail(index, "integer out of range [" + std::to_string(min) + ", " + std::to_string(max) +
-                      "]: " + std::string(text));
+                      "]: " + printable_excerpt(text));
     return value;
   }
 
@@ -199,6 +219,8 @@ class CsvReader {
   bool next_line() {
     if (!std::getline(stream_, line_text_)) return false;
     ++line_;
+    // A UTF-8 byte order mark (spreadsheet exports) is not part of the header.
+    if (line_ == 1 && line_text_.compare(0, 3, "\xEF\xBB\xBF") == 0) line_text_.erase(0, 3);
     fields_.clear();
     std::string_view rest(line_text_);
     while (true) {

@@ -24,6 +24,7 @@
 #include <presentpostures/adapters/kinect_v2.hpp>
 #include <presentpostures/error.hpp>
 #include <presentpostures/io/csv.hpp>
+#include <presentpostures/io/validate.hpp>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -93,8 +94,13 @@ inline KinectRecording read_keraal(std::istream& stream, const std::string& sour
         if (!parse_double(fields[field], v[c]) || !std::isfinite(v[c]))
           throw InputError({source, line_number, field + 1, std::nullopt},
                            "not a finite number for " + detail::joint_component(j, components[c]) + ": '" +
-                               std::string(fields[field]) + "'");
+                               printable_excerpt(fields[field]) + "'");
       }
+      for (std::size_t c = 0; c < 3; ++c)
+        check_position_m(v[c], {source, line_number, j * per_joint + c + 1, std::nullopt},
+                         detail::joint_component(j, components[c]));
+      check_quaternion(v[3], v[4], v[5], v[6], {source, line_number, j * per_joint + 4, std::nullopt},
+                       detail::joint_component(j, "orientation"), true);
       auto& joint = body.joints[j];
       joint.camera_position_m = {v[0], v[1], v[2]};
       joint.orientation_xyzw = std::array<double, 4>{v[4], v[5], v[6], v[3]};  // file is w x y z
@@ -140,8 +146,10 @@ inline KinectRecording read_laban_csv(std::istream& stream, const std::string& s
         double value = 0;
         if (!parse_double(csv.field(first + c), value) || !std::isfinite(value))
           csv.fail(first + c, "not a finite number for " + detail::joint_component(j, components[c]) + ": '" +
-                                  std::string(csv.field(first + c)) + "'");
-        joint.camera_position_m[c] = value;
+                                  printable_excerpt(csv.field(first + c)) + "'");
+        joint.camera_position_m[c] =
+            check_position_m(value, {source, csv.line(), first + c + 1, std::nullopt},
+                             detail::joint_component(j, components[c]));
       }
       joint.tracking_state = static_cast<kinect_v2::TrackingState>(csv.integer(first + 3, 0, 2));
     }

@@ -22,6 +22,7 @@
 #include <limits>
 #include <map>
 #include <optional>
+#include <presentpostures/io/validate.hpp>
 #include <presentpostures/io/xdf.hpp>
 #include <presentpostures/time.hpp>
 #include <presentpostures/version.hpp>
@@ -336,11 +337,16 @@ class SessionLogReader {
   SessionRecord decode(std::size_t i) {
     const SessionStream& s = streams_.at(chunk_->stream_id);
     const double t_s = chunk_->timestamps[i];
-    if (!std::isfinite(t_s) || std::fabs(t_s) >= 9.2e9) fail("time stamp out of range");
+    // Within +-1e9 s (io::InputLimits), so that spans between two time stamps fit int64 nanoseconds.
+    if (!std::isfinite(t_s) || std::fabs(t_s) > InputLimits::max_time_s)
+      fail("time stamp " + detail::format_double(t_s) + " s of sample " + std::to_string(i) +
+           " is not finite or beyond +-1e9 s");
     const Nanoseconds t = from_xdf_seconds(t_s);
     SessionRecord record;
     record.stream = &s;
     if (s.kind == SessionStreamKind::events) {
+      check_utf8(chunk_->strings[i], {reader_.source(), std::nullopt, std::nullopt, chunk_->offset},
+                 "event " + std::to_string(i) + " of the chunk");
       record.data = SessionEvent{t, chunk_->strings[i]};
       return record;
     }
@@ -371,7 +377,12 @@ class SessionLogReader {
     for (std::size_t j = 0; j < 25; ++j) {
       const double* jv = v + 3 + j * kinect_channels_per_joint;
       auto& joint = b.joints[j];
+      const InputPosition where{reader_.source(), std::nullopt, std::nullopt, chunk_->offset};
+      const std::string what =
+          "Kinect sample " + std::to_string(i) + " of the chunk, " + std::string(kinect_joint_names[j]);
+      for (std::size_t c = 0; c < 3; ++c) check_position_m(jv[c], where, what);
       joint.position_m = {jv[0], jv[1], jv[2]};
+      check_quaternion(jv[3], jv[4], jv[5], jv[6], where, what, true);
       joint.orientation_wxyz = {jv[3], jv[4], jv[5], jv[6]};
       joint.tracking_state = integer<std::uint8_t>(jv[7], "tracking state");
       if (joint.tracking_state > 2) fail("tracking state is not 0, 1 or 2");

@@ -54,6 +54,7 @@
 #include <map>
 #include <optional>
 #include <presentpostures/error.hpp>
+#include <presentpostures/io/validate.hpp>
 #include <string>
 #include <string_view>
 #include <system_error>
@@ -1025,8 +1026,12 @@ class XdfReader {
   std::string_view xml_content(detail::ByteCursor& cursor) {
     const std::size_t n = cursor.remaining();
     if (n > limits_.max_xml_bytes) cursor.fail("XML of " + std::to_string(n) + " bytes exceeds the limit");
+    const std::uint64_t at = cursor.offset();
     const auto* p = cursor.take(n, "XML");
     chunk_.xml.assign(reinterpret_cast<const char*>(p), n);
+    // XML is UTF-8 here; invalid bytes would otherwise reach JSON reports and abort them.
+    const std::size_t bad = invalid_utf8_offset(chunk_.xml);
+    if (bad != std::string_view::npos) throw InputError(position(at + bad), "XML is not valid UTF-8");
     return chunk_.xml;
   }
 
