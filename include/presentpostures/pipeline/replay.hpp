@@ -298,8 +298,7 @@ class Replay {
         options_.frame
             ? *options_.frame
             : Nanoseconds(static_cast<std::int64_t>(std::llround(events_.frame_ms.value_or(10.0) * 1e6)));
-    if (frame_.count() <= 0)
-      throw InputError({path_, std::nullopt, std::nullopt, std::nullopt}, "frame time must be positive");
+    io::check_frame(frame_, {path_, std::nullopt, std::nullopt, std::nullopt}, "frame time");
     grid_ = FrameGrid(Nanoseconds(0), frame_);
     std::optional<Nanoseconds> first, last;
     const auto extend = [&](Nanoseconds a, Nanoseconds b) {
@@ -315,6 +314,8 @@ class Replay {
                        "the session has no Kinect body and no watch samples");
     first_frame_ = grid_->first_at_or_after(*first);
     frame_count_ = std::max<std::int64_t>(0, grid_->last_at_or_before(*last) - first_frame_ + 1);
+    io::check_count(static_cast<std::uint64_t>(frame_count_), io::InputLimits::max_frames,
+                    {path_, std::nullopt, std::nullopt, std::nullopt}, "frames the samples' time span needs");
   }
 
   Nanoseconds watch_common(WatchChannel& channel, ClockEstimator& replayed,

@@ -4,14 +4,17 @@
 /// (docs/session-log.md): board, pattern and shape windows, calibration
 /// windows, bone assignment, frame period, simulation truth.
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <presentpostures/adapters/kinect_v2.hpp>
 #include <presentpostures/error.hpp>
 #include <presentpostures/io/session_log.hpp>
+#include <presentpostures/io/validate.hpp>
 #include <presentpostures/metrics.hpp>
 #include <presentpostures/pattern.hpp>
 #include <presentpostures/quaternion.hpp>
@@ -45,10 +48,6 @@ struct SessionEvents {
 
 namespace detail {
 
-inline Nanoseconds seconds_to_ns(double s) {
-  return Nanoseconds(static_cast<std::int64_t>(std::llround(s * 1e9)));
-}
-
 inline std::optional<Quaterniond> json_wxyz(const nlohmann::json& value) {
   if (!value.is_array() || value.size() != 4) return std::nullopt;
   for (const auto& c : value)
@@ -63,62 +62,130 @@ inline std::optional<BoardShapeId> shape_from_string(const std::string& text) {
   return std::nullopt;
 }
 
+/// Checked access to one event's JSON fields: a field of the wrong type or
+/// out of range throws InputError naming the event (its index in the
+/// session, from 1, and time) and the field, never nlohmann's own exception.
+class EventFields {
+ public:
+  EventFields(const nlohmann::json& json, const io::SessionEvent& event, const std::string& source,
+              std::size_t index)
+      : json_(json), event_(event), source_(source), index_(index) {}
+
+  [[noreturn]] void fail(const std::string& field, const std::string& problem) const {
+    char time[40];
+    std::snprintf(time, sizeof time, "%.9g", static_cast<double>(event_.time.count()) * 1e-9);
+    throw InputError({source_, std::nullopt, std::nullopt, std::nullopt},
+                     "event " + std::to_string(index_) + " (at " + time + " s)" +
+                         (field.empty() ? std::string() : ", field '" + field + "'") + ": " + problem);
+  }
+  InputPosition position(const std::string& field) const {
+    return {source_ + ": event " + std::to_string(index_) + ", field '" + field + "'", std::nullopt,
+            std::nullopt, std::nullopt};
+  }
+  bool has(const std::string& key) const { return json_.contains(key); }
+  const nlohmann::json& at(const std::string& key) const { return json_.find(key).value(); }
+
+  std::string string(const std::string& key, const std::string& fallback) const {
+    const auto it = json_.find(key);
+    if (it == json_.end()) return fallback;
+    if (!it->is_string()) fail(key, "not a string");
+    return it->get<std::string>();
+  }
+  std::optional<double> number(const std::string& key) const {
+    const auto it = json_.find(key);
+    if (it == json_.end()) return std::nullopt;
+    if (!it->is_number() || !std::isfinite(it->get<double>())) fail(key, "not a finite number");
+    return it->get<double>();
+  }
+  double required_number(const std::string& key, const std::string& kind) const {
+    const auto value = number(key);
+    if (!value) fail(key, "'" + kind + "' needs it (a number)");
+    return *value;
+  }
+  Quaterniond quaternion(const std::string& key) const {
+    const auto it = json_.find(key);
+    if (it == json_.end() || !it->is_array() || it->size() != 4 ||
+        !std::all_of(it->begin(), it->end(), [](const nlohmann::json& c) { return c.is_number(); }))
+      fail(key, "not an array of 4 numbers (w, x, y, z)");
+    const auto& v = *it;
+    const double w = v[0].get<double>(), x = v[1].get<double>(), y = v[2].get<double>(),
+                 z = v[3].get<double>();
+    io::check_quaternion(w, x, y, z, position(key), "quaternion", false);
+    return *safe_normalized(from_wxyz(w, x, y, z));
+  }
+  Eigen::Vector3d position_m(const std::string& key) const {
+    const auto it = json_.find(key);
+    if (it == json_.end() || !it->is_array() || it->size() != 3 ||
+        !std::all_of(it->begin(), it->end(), [](const nlohmann::json& c) { return c.is_number(); }))
+      fail(key, "not an array of 3 numbers (metres)");
+    Eigen::Vector3d p;
+    for (Eigen::Index c = 0; c < 3; ++c)
+      p(c) =
+          io::check_position_m((*it)[static_cast<std::size_t>(c)].get<double>(), position(key), "coordinate");
+    return p;
+  }
+  Nanoseconds time_s(const std::string& key, const std::string& kind) const {
+    return io::check_time_s(required_number(key, kind), position(key), "time");
+  }
+
+ private:
+  const nlohmann::json& json_;
+  const io::SessionEvent& event_;
+  const std::string& source_;
+  std::size_t index_;
+};
+
 /// Interprets one event; unknown events are counted and kept out of the way.
+/// Every field is type- and range-checked (EventFields).
 inline void read_event(SessionEvents& events, const io::SessionEvent& event, const std::string& source) {
   ++events.count;
-  const auto fail = [&](const std::string& problem) {
-    throw InputError(
-        {source, std::nullopt, std::nullopt, std::nullopt},
-        "event at " + std::to_string(static_cast<double>(event.time.count()) * 1e-9) + " s: " + problem);
-  };
-  nlohmann::json json = nlohmann::json::parse(event.json, nullptr, false);
-  if (json.is_discarded() || !json.is_object()) fail("not a JSON object");
-  const std::string kind = json.value("event", "");
+  const nlohmann::json json = nlohmann::json::parse(event.json, nullptr, false);
+  const EventFields fields(json, event, source, events.count);
+  if (json.is_discarded() || !json.is_object()) fields.fail("", "not a JSON object");
+  const std::string kind = fields.string("event", "");
   const auto window = [&]() -> Window {
-    if (!json.contains("begin_s") || !json.contains("end_s") || !json["begin_s"].is_number() ||
-        !json["end_s"].is_number())
-      fail("'" + kind + "' needs numbers begin_s and end_s");
-    const Window w{seconds_to_ns(json["begin_s"].get<double>()), seconds_to_ns(json["end_s"].get<double>())};
-    if (w.end < w.begin) fail("'" + kind + "' ends before it begins");
+    const Window w{fields.time_s("begin_s", kind), fields.time_s("end_s", kind)};
+    if (w.end < w.begin) fields.fail("end_s", "'" + kind + "' ends before it begins");
     return w;
   };
   if (kind == "session") {
-    if (json.contains("frame_ms") && json["frame_ms"].is_number())
-      events.frame_ms = json["frame_ms"].get<double>();
+    if (const auto frame_ms = fields.number("frame_ms")) {
+      io::check_frame_ms(*frame_ms, fields.position("frame_ms"), "frame_ms");
+      events.frame_ms = *frame_ms;
+    }
   } else if (kind == "board") {
     BoardPlacement<double> placement;
-    const auto q = json.contains("world_q_board_wxyz") ? json_wxyz(json["world_q_board_wxyz"]) : std::nullopt;
-    const auto& p = json.value("world_p_board", nlohmann::json());
-    if (!q || !p.is_array() || p.size() != 3) fail("'board' needs world_q_board_wxyz and world_p_board");
-    placement.world_q_board = *q;
-    placement.world_p_board = Eigen::Vector3d(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
+    placement.world_q_board = fields.quaternion("world_q_board_wxyz");
+    placement.world_p_board = fields.position_m("world_p_board");
     events.board = placement;
-    if (json.value("pattern", "") == "paper") events.pattern = paper_board_pattern<double>(0.001);
+    if (fields.string("pattern", "") == "paper") events.pattern = paper_board_pattern<double>(0.001);
   } else if (kind == "bone_assignment") {
-    events.dominant =
-        json.value("dominant", "right") == "left" ? kinect_v2::Side::left : kinect_v2::Side::right;
-    for (const auto& entry : json.value("assignments", nlohmann::json::array())) {
-      const std::string role = entry.value("role", "");
-      const std::string sensor = entry.value("sensor", "");
-      if (role == "wrist_watch") events.roles[sensor] = OrientationSource::wrist_watch;
-      if (role == "arm_watch") events.roles[sensor] = OrientationSource::arm_watch;
+    const std::string dominant = fields.string("dominant", "right");
+    if (dominant != "left" && dominant != "right") fields.fail("dominant", "not \"left\" or \"right\"");
+    events.dominant = dominant == "left" ? kinect_v2::Side::left : kinect_v2::Side::right;
+    if (fields.has("assignments")) {
+      const auto& assignments = fields.at("assignments");
+      if (!assignments.is_array()) fields.fail("assignments", "not an array");
+      for (const auto& entry : assignments) {
+        if (!entry.is_object()) fields.fail("assignments", "an entry is not an object");
+        const EventFields item(entry, event, source, events.count);
+        const std::string role = item.string("role", "");
+        const std::string sensor = item.string("sensor", "");
+        if (role == "wrist_watch") events.roles[sensor] = OrientationSource::wrist_watch;
+        if (role == "arm_watch") events.roles[sensor] = OrientationSource::arm_watch;
+      }
     }
   } else if (kind == "alignment_pose") {
     events.alignment = window();
-    if (json.contains("world_q_sensor_aligned_wxyz")) {
-      events.world_q_sensor_aligned = json_wxyz(json["world_q_sensor_aligned_wxyz"]);
-      if (!events.world_q_sensor_aligned) fail("world_q_sensor_aligned_wxyz is not a quaternion");
-    }
+    if (fields.has("world_q_sensor_aligned_wxyz"))
+      events.world_q_sensor_aligned = fields.quaternion("world_q_sensor_aligned_wxyz");
   } else if (kind == "default_pose") {
     events.default_pose = window();
-    if (json.contains("world_q_rest_pose_wxyz")) {
-      const auto q = json_wxyz(json["world_q_rest_pose_wxyz"]);
-      if (!q) fail("world_q_rest_pose_wxyz is not a quaternion");
-      events.world_q_rest_pose = *q;
-    }
+    if (fields.has("world_q_rest_pose_wxyz"))
+      events.world_q_rest_pose = fields.quaternion("world_q_rest_pose_wxyz");
   } else if (kind == "shape") {
-    const auto id = shape_from_string(json.value("id", ""));
-    if (!id) fail("unknown shape id");
+    const auto id = shape_from_string(fields.string("id", ""));
+    if (!id) fields.fail("id", "unknown shape id");
     const Window w = window();
     events.shape_windows.push_back({*id, w.begin, w.end});
   } else if (kind == "simulation_truth") {
