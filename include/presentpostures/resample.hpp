@@ -703,35 +703,26 @@ class StreamingResampler {
     if (status != SampleStatus::accepted) return status;
 
     const std::int64_t end = grid_.first_at_or_after(t);  // frames k < end have t_k < t
-    const std::int64_t max_gap =
-        options_.gap.max_gap ? options_.gap.max_gap->count() : std::numeric_limits<std::int64_t>::max();
     // Frames before forced_until_ were given up on (`missing`) for laggards.
-    for (auto cursor = grid_.cursor(std::max({channel.next_frame, next_emit_, forced_until_}));
-         cursor.index() < end; cursor.next()) {
-      const std::int64_t k = cursor.index();
-      ensure_pending(k);
-      Quaternion<Scalar>& slot = pending_q(k, channel_index);
-      FrameStatus& slot_status = pending_status(k, channel_index);
-      if (channel.count == 0) {
-        slot_status = FrameStatus::before_first;
-      } else {
-        const std::int64_t t0 = channel.last_t.count();
-        const std::int64_t span = t.count() - t0;
-        if (cursor.time().count() == t0) {  // exactly a sample
-          slot_status = FrameStatus::valid;
-          slot = channel.last_q;
-        } else if (span > max_gap) {
-          slot_status = FrameStatus::gap;
-        } else {
-          slot_status = FrameStatus::valid;
-          batcher_.add(channel.last_q, admitted, cursor.time().count() - t0, span, &slot);
-        }
-      }
+    const std::int64_t begin = std::max({channel.next_frame, next_emit_, forced_until_});
+    if (begin < end) {
+      // The frames up to the sample are queued as one span and written into the
+      // pending frames only as pull() reaches them: a gap of any length costs O(1).
+      Span span;
+      span.next = begin;
+      span.end = end;
+      span.kind = channel.count == 0 ? Span::before_first : Span::between;
+      span.t0 = channel.last_t;
+      span.t1 = t;
+      span.q0 = channel.last_q;
+      span.q1 = admitted;
+      channel.spans.push_back(span);
     }
     channel.next_frame = std::max(channel.next_frame, end);
     channel.last_t = t;
     channel.last_q = admitted;
     ++channel.count;
+    materialise(channel_index);
     enforce_capacity();
     return status;
   }
@@ -747,10 +738,14 @@ class StreamingResampler {
       const std::int64_t k = grid_.first_at_or_after(channel.last_t);
       if (k >= channel.next_frame && k >= std::max(next_emit_, forced_until_) &&
           grid_.time(k) == channel.last_t) {
-        ensure_pending(k);
-        pending_status(k, channel_index) = FrameStatus::valid;
-        pending_q(k, channel_index) = channel.last_q;
+        Span span;
+        span.next = k;
+        span.end = k + 1;
+        span.kind = Span::exact;
+        span.q0 = channel.last_q;
+        channel.spans.push_back(span);
         channel.next_frame = k + 1;
+        materialise(channel_index);
       }
     }
     const FrameStatus after = channel.count > 0 ? FrameStatus::after_last : FrameStatus::no_samples;
@@ -767,6 +762,7 @@ class StreamingResampler {
   /// The next frame, once every channel has determined it; false otherwise
   /// (and, after close_all(), when the last frame with data was pulled).
   bool pull(Frame<Scalar>& frame) {
+    for (std::size_t c = 0; c < channels_.size(); ++c) materialise(c);
     if (pending_frames() == 0 || !determined(next_emit_)) return false;
     batcher_.flush();
     frame.index = next_emit_;
@@ -796,6 +792,14 @@ class StreamingResampler {
   std::size_t pending_frames() const { return pending_status_.size() / channels_.size(); }
 
  private:
+  /// Frames [next, end) of one channel, determined by its samples (t0, q0) and (t1, q1).
+  struct Span {
+    enum Kind { before_first, between, exact } kind = between;
+    std::int64_t next = 0, end = 0;
+    Nanoseconds t0{}, t1{};
+    Quaternion<Scalar> q0 = Quaternion<Scalar>::Identity(), q1 = Quaternion<Scalar>::Identity();
+  };
+
   struct Channel {
     std::int64_t next_frame = 0;  // first frame this channel has not determined
     std::size_t count = 0;
@@ -804,7 +808,41 @@ class StreamingResampler {
     detail::HemisphereChain<Scalar> output_chain;
     SampleCounts counts;
     bool closed = false;
+    std::deque<Span> spans;  // frames determined but not yet written into the pending frames
   };
+
+  /// Writes the channel's queued spans into the pending frames, up to
+  /// max_pending_frames past the next frame to emit (frames already emitted are skipped).
+  void materialise(std::size_t channel_index) {
+    Channel& channel = channels_[channel_index];
+    const std::int64_t limit = next_emit_ + static_cast<std::int64_t>(options_.max_pending_frames);
+    const std::int64_t max_gap =
+        options_.gap.max_gap ? options_.gap.max_gap->count() : std::numeric_limits<std::int64_t>::max();
+    while (!channel.spans.empty()) {
+      Span& span = channel.spans.front();
+      span.next = std::max(span.next, next_emit_);
+      for (; span.next < span.end && span.next < limit; ++span.next) {
+        const std::int64_t k = span.next;
+        ensure_pending(k);
+        Quaternion<Scalar>& slot = pending_q(k, channel_index);
+        FrameStatus& slot_status = pending_status(k, channel_index);
+        const std::int64_t time = grid_.time(k).count();
+        if (span.kind == Span::before_first) {
+          slot_status = FrameStatus::before_first;
+        } else if (span.kind == Span::exact || time == span.t0.count()) {  // exactly a sample
+          slot_status = FrameStatus::valid;
+          slot = span.q0;
+        } else if (span.t1.count() - span.t0.count() > max_gap) {
+          slot_status = FrameStatus::gap;
+        } else {
+          slot_status = FrameStatus::valid;
+          batcher_.add(span.q0, span.q1, time - span.t0.count(), span.t1.count() - span.t0.count(), &slot);
+        }
+      }
+      if (span.next < span.end) return;
+      channel.spans.pop_front();
+    }
+  }
 
   bool channels_determined(std::int64_t k) const {
     for (const Channel& channel : channels_)
@@ -829,13 +867,22 @@ class StreamingResampler {
   // undetermined frames, the oldest is given up on for the laggards. Batcher
   // destinations point into the deques: push_back keeps references to
   // existing elements valid, and frames are only erased after a flush.
+  // Determined frames count whether written or still queued as spans; the
+  // undetermined ones among the frames given up on are counted in O(channels).
   void enforce_capacity() {
-    const std::int64_t end = next_emit_ + static_cast<std::int64_t>(pending_frames());
-    forced_until_ = std::max(forced_until_, next_emit_);
-    while (end - forced_until_ > static_cast<std::int64_t>(options_.max_pending_frames)) {
-      if (!channels_determined(forced_until_)) ++missing_frames_;
-      ++forced_until_;
+    std::int64_t end = next_emit_ + static_cast<std::int64_t>(pending_frames());
+    std::int64_t least_determined = std::numeric_limits<std::int64_t>::max();
+    for (const Channel& channel : channels_) {
+      least_determined = std::min(least_determined, channel.next_frame);
+      if (!channel.closed) end = std::max(end, channel.next_frame);
     }
+    forced_until_ = std::max(forced_until_, next_emit_);
+    const std::int64_t target = end - static_cast<std::int64_t>(options_.max_pending_frames);
+    if (target <= forced_until_) return;
+    // Frame k is undetermined for some channel exactly when k >= least_determined.
+    if (target > std::max(forced_until_, least_determined))
+      missing_frames_ += static_cast<std::size_t>(target - std::max(forced_until_, least_determined));
+    forced_until_ = target;
   }
 
   Quaternion<Scalar>& pending_q(std::int64_t k, std::size_t c) {
