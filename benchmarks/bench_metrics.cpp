@@ -10,6 +10,9 @@
 //   cells along the circle make every query visit the ~2 * 3 cm / 16 um truth
 //   points within its distance of the curve. At the paper's 1 mm
 //   quantisation (1571 points) it is cheap.
+// - distribution 2, "duplicates": trace and truth are the same point repeated
+//   (issue 22: 40,000 identical points took 11.6 s, every query visiting every
+//   leaf at distance 0; the index now holds each distinct point once).
 // Every benchmark is single-threaded and times the whole computation, tree
 // construction included. Brute force is measured, never extrapolated:
 // BM_ShapeFitBruteForce/10000/100000/d is 1e4 trace x 1e5 truth points,
@@ -60,6 +63,11 @@ const Data<Scalar, Dim>& data(const benchmark::State& state) {
     for (int k = 0; k < Dim; ++k) p[k] = static_cast<Scalar>(uniform(rng));
     return p;
   };
+  if (distribution == 2) {
+    cached.truth.assign(truth_points, Eigen::Matrix<Scalar, Dim, 1>::Constant(Scalar(0.5)));
+    cached.trace.assign(trace_points, Eigen::Matrix<Scalar, Dim, 1>::Constant(Scalar(0.5)));
+    return cached;
+  }
   for (std::size_t j = 0; j < truth_points; ++j)
     cached.truth.push_back(
         distribution == 0 ? random_point()
@@ -127,7 +135,7 @@ void BM_ShapeFitBruteForce(benchmark::State& state) {
 
 }  // namespace
 
-constexpr std::int64_t uniform = 0, curve = 1;
+constexpr std::int64_t uniform = 0, curve = 1, duplicates = 2;
 
 BENCHMARK_TEMPLATE(BM_ShapeFitKdTree, double, 2)
     ->Args({1'000'000, 100'000, uniform})
@@ -146,6 +154,10 @@ BENCHMARK_TEMPLATE(BM_ShapeMetricsKdTree, double, 2)
     ->Args({1'000'000, 100'000, uniform})
     ->Args({1'000'000, 100'000, curve})
     ->Args({1'000'000, 1571, curve})
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_TEMPLATE(BM_ShapeMetricsKdTree, double, 2)
+    ->Args({40'000, 40'000, duplicates})
+    ->Args({40'000, 40'000, uniform})
     ->Unit(benchmark::kMillisecond);
 BENCHMARK_TEMPLATE(BM_ShapeMetricsKdTree, double, 3)
     ->Args({1'000'000, 100'000, uniform})
