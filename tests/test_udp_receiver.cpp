@@ -31,6 +31,8 @@ UdpReceiverOptions loopback_options() {
   // tens of thousands of packets while the receiving thread is descheduled.
   options.receive_buffer_bytes = 64 << 20;
   options.poll_timeout = std::chrono::milliseconds(20);
+  // These tests count single and repeated packets; admission has its own tests (test_input_validation).
+  options.admission_packets = 0;
   return options;
 }
 

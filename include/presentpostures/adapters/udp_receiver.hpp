@@ -4,11 +4,17 @@
 /// on Linux).
 ///
 /// What it does per datagram, in this order, each datagram ending in exactly
-/// one outcome (so counters().datagrams == accepted + rejected_total()):
+/// one outcome (so counters().datagrams == accepted + rejected_total() + held):
 ///  1. source not in the allowlist (when one is set)  -> rejected source_not_allowed
 ///  2. parse_smartwatch_packet fails                  -> rejected wrong_size / not_finite / zero_quaternion
-///  3. a new (source, sensor_id) beyond max_sensors   -> rejected sensor_cap_reached
-///  4. otherwise the packet is handed to the callback at once, with its
+///  3. a new (source, sensor_id) is on probation until admission_packets
+///     consecutive plausible packets (unit quaternion, timestamp 1 ..
+///     admission_max_step_ms after the previous): its packets are held and
+///     handed on at admission; a broken run or an evicted candidate drops
+///     them                                            -> rejected not_admitted
+///     (held packets are counted in counters().held until then)
+///  4. a new (source, sensor_id) beyond max_sensors   -> rejected sensor_cap_reached
+///  5. otherwise the packet is handed to the callback at once, with its
 ///     receive time. There is no reorder buffer: ordering and clock
 ///     estimation are the clock model's job.
 ///
@@ -77,8 +83,9 @@ enum class ReceiveRejection : std::uint8_t {
   zero_quaternion,
   source_not_allowed,  ///< source address not in the allowlist
   sensor_cap_reached,  ///< a new sensor when max_sensors are already tracked
+  not_admitted,        ///< a new sensor's packets that did not make a plausible run (probation)
 };
-inline constexpr std::size_t receive_rejection_count = 5;
+inline constexpr std::size_t receive_rejection_count = 6;
 
 inline const char* to_string(ReceiveRejection rejection) {
   switch (rejection) {
@@ -87,6 +94,7 @@ inline const char* to_string(ReceiveRejection rejection) {
     case ReceiveRejection::zero_quaternion: return "zero_quaternion";
     case ReceiveRejection::source_not_allowed: return "source_not_allowed";
     case ReceiveRejection::sensor_cap_reached: return "sensor_cap_reached";
+    case ReceiveRejection::not_admitted: return "not_admitted";
   }
   return "unknown";
 }
@@ -141,6 +149,13 @@ struct UdpReceiverOptions {
   Nanoseconds max_queue_age = std::chrono::seconds(10);
   /// Timestamp gaps longer than this (ms) are a pause, not packet loss.
   std::uint32_t max_loss_gap_ms = 2000;
+  /// A new sensor is tracked after this many consecutive plausible packets
+  /// (0 or 1: at once), so random datagrams cannot fill the max_sensors slots.
+  std::size_t admission_packets = 3;
+  /// Plausible: the timestamp advances by 1 .. this many ms, and the quaternion is unit (not off_unit).
+  std::uint32_t admission_max_step_ms = 1000;
+  /// Most sensors on probation at once; a new one evicts the least recent.
+  std::size_t max_candidates = 64;
 };
 
 /// Per-sensor bookkeeping: packets, loss estimated from timestamp gaps,
@@ -233,6 +248,7 @@ struct ReceiverCounters {
   std::uint64_t steady_timestamps = 0;                            ///< accepted with the steady_clock fallback
   std::uint64_t clamped_timestamps = 0;  ///< kernel times replaced after a realtime step
   std::uint64_t abandoned = 0;           ///< left unprocessed in a batch when the callback threw
+  std::uint64_t held = 0;                ///< packets of sensors on probation, not yet handed on
 
   std::uint64_t rejected_count(ReceiveRejection rejection) const {
     return rejected[static_cast<std::size_t>(rejection)];
@@ -524,20 +540,6 @@ class UdpReceiver {
       return;
     }
     const SensorKey key{source, parsed.sample->packet.sensor_id};
-    std::size_t index = 0;
-    const auto found = sensor_index_.find(key);
-    if (found != sensor_index_.end()) {
-      index = found->second;
-    } else {
-      if (sensors_.size() >= options_.max_sensors) {
-        reject(ReceiveRejection::sensor_cap_reached);
-        return;
-      }
-      index = sensors_.size();
-      sensors_.emplace_back(key);
-      sensor_index_.emplace(key, index);
-    }
-
     ReceivedPacket& packet = packet_;
     packet.receive_time = read_time;
     packet.kernel_timestamp = false;
@@ -552,17 +554,92 @@ class UdpReceiver {
         }
       }
     }
-    ++(packet.kernel_timestamp ? counters_.kernel_timestamps : counters_.steady_timestamps);
     packet.sensor = key;
     packet.source_port = ntohs(sources_[i].sin_port);
-    packet.sensor_index = index;
     packet.datagram_size = size;
     packet.sample = *parsed.sample;
+
+    const auto found = sensor_index_.find(key);
+    if (found != sensor_index_.end()) {
+      packet.sensor_index = found->second;
+      deliver(packet, on_packet);
+      return;
+    }
+    std::vector<ReceivedPacket> run;
+    if (options_.admission_packets > 1 && !on_probation(packet, run)) return;
+    if (sensors_.size() >= options_.max_sensors) {
+      counters_.rejected[static_cast<std::size_t>(ReceiveRejection::sensor_cap_reached)] += run.size() + 1;
+      return;
+    }
+    const std::size_t index = sensors_.size();
+    sensors_.emplace_back(key);
+    sensor_index_.emplace(key, index);
+    for (ReceivedPacket& held : run) {
+      held.sensor_index = index;
+      deliver(held, on_packet);
+    }
+    packet.sensor_index = index;
+    deliver(packet, on_packet);
+  }
+
+  template <class OnPacket>
+  void deliver(const ReceivedPacket& packet, OnPacket& on_packet) {
+    ++(packet.kernel_timestamp ? counters_.kernel_timestamps : counters_.steady_timestamps);
     ++counters_.accepted;
     counters_.off_unit += packet.sample.off_unit ? 1 : 0;
-    sensors_[index].record(packet.sample.packet.timestamp_ms, packet.sample.off_unit, packet.receive_time,
-                           options_.max_loss_gap_ms);
-    on_packet(static_cast<const ReceivedPacket&>(packet));
+    sensors_[packet.sensor_index].record(packet.sample.packet.timestamp_ms, packet.sample.off_unit,
+                                         packet.receive_time, options_.max_loss_gap_ms);
+    on_packet(packet);
+  }
+
+  /// A packet of an unknown sensor: true when it completes a plausible run
+  /// (then `run` holds the run's earlier packets, in order), false when it
+  /// is held or dropped.
+  bool on_probation(const ReceivedPacket& packet, std::vector<ReceivedPacket>& run) {
+    auto it = std::find_if(candidates_.begin(), candidates_.end(),
+                           [&](const Candidate& c) { return c.key == packet.sensor; });
+    const auto drop = [&](Candidate& c) {
+      counters_.rejected[static_cast<std::size_t>(ReceiveRejection::not_admitted)] += c.held.size();
+      counters_.held -= c.held.size();
+      c.held.clear();
+    };
+    if (it == candidates_.end()) {
+      if (packet.sample.off_unit) {
+        reject(ReceiveRejection::not_admitted);
+        return false;
+      }
+      if (candidates_.size() >= std::max<std::size_t>(1, options_.max_candidates)) {
+        // Evict the candidate heard from least recently.
+        it = std::min_element(
+            candidates_.begin(), candidates_.end(),
+            [](const Candidate& a, const Candidate& b) { return a.last_seen < b.last_seen; });
+        drop(*it);
+        it->key = packet.sensor;
+      } else {
+        it = candidates_.insert(candidates_.end(), Candidate{packet.sensor, {}, 0});
+      }
+    } else {
+      const std::uint32_t step =
+          packet.sample.packet.timestamp_ms - it->held.back().sample.packet.timestamp_ms;
+      if (packet.sample.off_unit || step == 0 || step > options_.admission_max_step_ms) {
+        drop(*it);
+        if (packet.sample.off_unit) {
+          reject(ReceiveRejection::not_admitted);
+          candidates_.erase(it);
+          return false;
+        }
+      }
+    }
+    it->last_seen = ++probation_clock_;
+    if (it->held.size() + 1 < options_.admission_packets) {
+      it->held.push_back(packet);
+      ++counters_.held;
+      return false;
+    }
+    run = std::move(it->held);
+    counters_.held -= run.size();
+    candidates_.erase(it);
+    return true;
   }
 
   UdpReceiverOptions options_;
@@ -591,6 +668,13 @@ class UdpReceiver {
   std::vector<SensorCounters> sensors_;
   std::unordered_map<SensorKey, std::size_t, SensorKeyHash> sensor_index_;
   ReceivedPacket packet_;
+  struct Candidate {
+    SensorKey key;
+    std::vector<ReceivedPacket> held;  // non-empty, at most admission_packets - 1
+    std::uint64_t last_seen = 0;
+  };
+  std::vector<Candidate> candidates_;  // at most max_candidates
+  std::uint64_t probation_clock_ = 0;
 };
 
 }  // namespace presentpostures::adapters
