@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "output.hpp"
 
 namespace presentpostures::cli {
 namespace {
@@ -66,7 +67,7 @@ void run(const CalibrateOptions& options) {
   std::size_t rows = 0, skipped = 0;
   while (csv.next_row()) {
     ++rows;
-    const Nanoseconds t = csv.milliseconds(time_index);
+    const Nanoseconds t = csv.time_ms(time_index);
     const Quaterniond q = from_wxyz(csv.number(q_index[0]), csv.number(q_index[1]), csv.number(q_index[2]),
                                     csv.number(q_index[3]));
     const auto problem = check_quaternion(q);
@@ -146,7 +147,7 @@ void register_calibrate(CLI::App& app) {
       ->expected(4);
   command->add_option("--max-spread-deg", options->max_spread_deg, "refuse windows that spread more")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(FinitePositive());
   command->callback([options] { run(*options); });
 }
 

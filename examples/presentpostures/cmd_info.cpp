@@ -33,6 +33,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "output.hpp"
 
 namespace presentpostures::cli {
 namespace {
@@ -312,7 +313,9 @@ void run(const InfoOptions& options) {
   for (auto& [id, s] : stats) s.settle_period();
   if (!std::isfinite(origin_s)) origin_s = 0;
   if (options.json)
-    std::cout << to_json(options.input, reader, error, chunks, stats, events, origin_s).dump(2) << '\n';
+    std::cout << to_json(options.input, reader, error, chunks, stats, events, origin_s)
+                     .dump(2, ' ', false, nlohmann::json::error_handler_t::replace)
+              << '\n';
   else
     print_text(options.input, reader, error, chunks, stats, events, origin_s, options);
   std::fflush(stdout);
@@ -329,7 +332,7 @@ void register_info(CLI::App& app) {
   command->add_option("input", options->input, "SESSION.xdf")->required();
   command->add_option("--gap-ms", options->gap_ms, "count receive gaps longer than this")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(FinitePositive());
   command->add_flag("--json", options->json, "print one JSON object instead of text");
   command->callback([options] { run(*options); });
 }

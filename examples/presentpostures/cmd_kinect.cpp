@@ -19,7 +19,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <fstream>
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -27,11 +26,13 @@
 #include <presentpostures/io/bvh.hpp>
 #include <presentpostures/io/kinect_files.hpp>
 #include <presentpostures/skeleton.hpp>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "commands.hpp"
+#include "output.hpp"
 
 namespace presentpostures::cli {
 namespace {
@@ -83,8 +84,7 @@ void write_trace(const KinectOptions& options, const io::KinectRecording& record
                        " in the skeleton");
   const std::vector<std::size_t> chain = skeleton.chain(k2::index(anchor), k2::index(joint));
 
-  std::ofstream out(options.output);
-  if (!out) throw std::runtime_error("cannot write " + options.output);
+  std::ostringstream out;
   out << "t_ms,state,reported_x,reported_y,reported_z,fk_x,fk_y,fk_z\n";
   const Nanoseconds first = k2::frame_time(recording.frames.front());
   std::vector<Quaterniond> world_q_bone(skeleton.size(), Quaterniond::Identity());
@@ -113,7 +113,7 @@ void write_trace(const KinectOptions& options, const io::KinectRecording& record
     for (Eigen::Index i = 0; i < 3; ++i) out << ',' << format_number(fk(i), "%.10g");
     out << '\n';
   }
-  if (!out) throw std::runtime_error("error writing " + options.output);
+  write_output_file(options.output, out.str());
 }
 
 Nanoseconds bvh_frame_time(const KinectOptions& options, const io::KinectRecording& recording) {
@@ -129,18 +129,19 @@ Nanoseconds bvh_frame_time(const KinectOptions& options, const io::KinectRecordi
 
 void write_bvh_file(const KinectOptions& options, const io::KinectRecording& recording,
                     const k2::BodyStream& stream, const Skeletond& skeleton) {
-  std::ofstream out(options.bvh);
-  if (!out) throw std::runtime_error("cannot write " + options.bvh);
+  std::ostringstream out;
   io::BvhWriter<double> writer(out, skeleton, stream.bodies.size(), bvh_frame_time(options, recording));
   for (const k2::Body& body : stream.bodies) {
     const auto pose = k2::body_pose(skeleton, body);
     writer.write_frame(pose.root_position, pose.world_q_bone);
   }
   writer.finish();
-  if (!out) throw std::runtime_error("error writing " + options.bvh);
+  write_output_file(options.bvh, out.str());
 }
 
 void run(const KinectOptions& options) {
+  if (!options.output.empty()) refuse_output_naming_input(options.output, {options.input}, "-o");
+  if (!options.bvh.empty()) refuse_output_naming_input(options.bvh, {options.input, options.output}, "--bvh");
   const io::KinectRecording recording = options.format == "keraal"
                                             ? io::read_keraal_file(options.input, options.rate_hz)
                                             : io::read_laban_csv_file(options.input);
@@ -177,7 +178,7 @@ void run(const KinectOptions& options) {
     if (lengths.length[b])
       bones[k2::joint_names[b]] = {{"length_m", *lengths.length[b]}, {"frames", lengths.frame_count[b]}};
   summary["bone_lengths"] = bones;
-  std::cout << summary.dump(2) << '\n';
+  std::cout << summary.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) << '\n';
 }
 
 }  // namespace
@@ -194,7 +195,7 @@ void register_kinect(CLI::App& app) {
       ->check(CLI::IsMember({"keraal", "laban"}));
   command->add_option("--rate-hz", options->rate_hz, "frame rate of files without timestamps (KERAAL)")
       ->capture_default_str()
-      ->check(CLI::Range(0.01, 1e6));
+      ->check(FiniteRange(0.01, 1e6));
   auto* trace =
       command->add_option("--trace", options->trace, "joint to trace (SDK JointType name, e.g. WristRight)");
   auto* anchor =

@@ -49,9 +49,9 @@ PointFile read_points(const std::string& name) {
     csv.fail_row("expected header 'x,y' or 'x,y,z' (metres)");
   while (csv.next_row()) {
     if (result.dimension == 2)
-      result.points2.emplace_back(csv.finite_number(0), csv.finite_number(1));
+      result.points2.emplace_back(csv.position_m(0), csv.position_m(1));
     else
-      result.points3.emplace_back(csv.finite_number(0), csv.finite_number(1), csv.finite_number(2));
+      result.points3.emplace_back(csv.position_m(0), csv.position_m(1), csv.position_m(2));
   }
   if (result.size() == 0)
     throw InputError({name, csv.line() + 1, std::nullopt, std::nullopt},

@@ -11,10 +11,12 @@
 #include <iostream>
 #include <presentpostures/error.hpp>
 #include <presentpostures/pattern.hpp>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 
 #include "commands.hpp"
+#include "output.hpp"
 
 namespace presentpostures::cli {
 namespace {
@@ -44,11 +46,7 @@ void run(const PatternOptions& options) {
         "--size-m / --spacing-mm would need more than " + std::to_string(max_outline_points) + " points");
   const auto points = shape_outline(kind, options.size_m, spacing);
 
-  std::ofstream file;
-  if (!options.output.empty()) {
-    file.open(options.output);
-    if (!file) throw std::runtime_error("cannot write " + options.output);
-  }
+  std::ostringstream file;
   std::ostream& out = options.output.empty() ? std::cout : file;
   out << "x,y\n";
   for (const auto& p : points) {
@@ -57,10 +55,10 @@ void run(const PatternOptions& options) {
     write_number(out, p.y());
     out << '\n';
   }
-  out.flush();
-  if (!out)
-    throw std::runtime_error("write failed" +
-                             (options.output.empty() ? std::string() : ": " + options.output));
+  if (options.output.empty())
+    check_stdout();
+  else
+    write_output_file(options.output, file.str());
 }
 
 }  // namespace
@@ -74,10 +72,10 @@ void register_pattern(CLI::App& app) {
       ->check(CLI::IsMember({"rectangle", "circle"}));
   command->add_option("--size-m", options->size_m, "side or diameter S in metres")
       ->required()
-      ->check(CLI::PositiveNumber);
+      ->check(FinitePositive());
   command->add_option("--spacing-mm", options->spacing_mm, "largest spacing between neighbouring points, mm")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(FinitePositive());
   command->add_option("-o,--output", options->output, "write to this file instead of stdout");
   command->callback([options] { run(*options); });
 }

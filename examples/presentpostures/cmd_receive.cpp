@@ -50,6 +50,7 @@ nlohmann::json receiver_stats(const adapters::UdpReceiver& receiver) {
           {"accepted", c.accepted},
           {"rejected", rejected},
           {"off_unit", c.off_unit},
+          {"held", c.held},
           {"kernel_timestamps", c.kernel_timestamps},
           {"steady_timestamps", c.steady_timestamps},
           {"clamped_timestamps", c.clamped_timestamps},

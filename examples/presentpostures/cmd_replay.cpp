@@ -42,6 +42,7 @@
 #include <vector>
 
 #include "commands.hpp"
+#include "output.hpp"
 
 namespace presentpostures::cli {
 namespace {
@@ -73,10 +74,10 @@ TruthPath read_truth(const std::string& name) {
   csv.expect_header({"t_ms", "x", "y", "z"});
   TruthPath truth;
   while (csv.next_row()) {
-    const Nanoseconds t = csv.milliseconds(0);
+    const Nanoseconds t = csv.time_ms(0);
     if (!truth.time.empty() && t < truth.time.back()) csv.fail(0, "time goes backwards");
     truth.time.push_back(t);
-    truth.wrist.emplace_back(csv.finite_number(1), csv.finite_number(2), csv.finite_number(3));
+    truth.wrist.emplace_back(csv.position_m(1), csv.position_m(2), csv.position_m(3));
   }
   if (truth.time.size() < 2)
     throw InputError({name, csv.line() + 1, std::nullopt, std::nullopt}, "needs at least two rows");
@@ -172,16 +173,35 @@ nlohmann::json clock_json(const ClockEstimator& clock) {
   return {{"packets", d.packets}, {"segments", segments}};
 }
 
+// The simulation truth is written by `simulate`; read from a file, it is
+// checked like any input: a missing or mistyped field is no check, never UB.
+const nlohmann::json& json_field(const nlohmann::json& object, const char* key) {
+  static const nlohmann::json none;
+  const auto it = object.find(key);
+  return it == object.end() ? none : *it;
+}
+std::string json_string(const nlohmann::json& object, const char* key) {
+  const auto& value = json_field(object, key);
+  return value.is_string() ? value.get<std::string>() : std::string();
+}
+double json_number(const nlohmann::json& object, const char* key) {
+  const auto& value = json_field(object, key);
+  return value.is_number() && std::isfinite(value.get<double>()) ? value.get<double>() : 0.0;
+}
+
 /// Compares the replay's estimates with the simulator's truth, when the session carries it.
 nlohmann::json truth_check(const pipeline::Replay& replay) {
   const auto& truth = *replay.events().simulation_truth;
   nlohmann::json out = nlohmann::json::array();
   for (const auto& watch : replay.watches()) {
-    for (const auto& entry : truth.value("watches", nlohmann::json::array())) {
-      if (entry.value("sensor", "") != watch.identity) continue;
+    const auto watches = truth.find("watches");
+    if (watches == truth.end() || !watches->is_array()) break;
+    for (const auto& entry : *watches) {
+      if (!entry.is_object() || json_string(entry, "sensor") != watch.identity) continue;
       nlohmann::json check = {{"sensor", watch.identity}};
-      const auto true_bone = pipeline::detail::json_wxyz(entry["sensor_q_bone_wxyz"]);
-      const auto true_coordinate = pipeline::detail::json_wxyz(entry["world_q_earth_at_zero_wxyz"]);
+      const auto true_bone = pipeline::detail::json_wxyz(json_field(entry, "sensor_q_bone_wxyz"));
+      const auto true_coordinate =
+          pipeline::detail::json_wxyz(json_field(entry, "world_q_earth_at_zero_wxyz"));
       if (watch.sensor && true_bone)
         check["bone_offset_error_deg"] =
             detail::degrees(angular_distance(watch.sensor->sensor_q_bone(), *true_bone));
@@ -190,13 +210,14 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
             detail::degrees(angular_distance(watch.sensor->world_q_earth(), *true_coordinate));
       if (watch.clock.segment_count() > 0) {
         const ClockSegment seg = watch.clock.segment(0);
-        const double true_skew = entry.value("skew_ppm", 0.0);
+        const double true_skew = json_number(entry, "skew_ppm");
         check["skew_ppm"] = seg.line.skew_ppm();
-        check["true_skew_ppm"] = entry.value("host_per_sensor_skew_ppm", 0.0);
+        check["true_skew_ppm"] = json_number(entry, "host_per_sensor_skew_ppm");
         // Common time of the watch clock reading at host time 0 and at the session's end.
-        const double zero_ms = entry.value("timestamp_at_zero_ms", 0.0);
+        const double zero_ms = json_number(entry, "timestamp_at_zero_ms");
         for (const double host_s : {0.0, to_milliseconds(watch.last_common) * 1e-3}) {
           const double timestamp_ms = zero_ms + host_s * 1e3 * (1 + true_skew * 1e-6);
+          if (!(std::fabs(timestamp_ms) < 9e12)) continue;  // beyond int64 nanoseconds: no check
           const Nanoseconds common = watch.clock.to_common(
               0, Nanoseconds(static_cast<std::int64_t>(std::llround(timestamp_ms * 1e6))));
           check[host_s == 0.0 ? "clock_error_at_start_ms" : "clock_error_at_end_ms"] =
@@ -214,7 +235,8 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
 /// normal): a bias common to the trace that no sensor of the session
 /// observes, so every setup anchored at these joints keeps it.
 nlohmann::json kinect_bias_check(const pipeline::Replay& replay) {
-  const auto& truth = replay.events().simulation_truth->value("kinect_joint_bias_m", nlohmann::json::object());
+  const auto& truth = json_field(*replay.events().simulation_truth, "kinect_joint_bias_m");
+  if (!truth.is_object()) return nlohmann::json::object();
   const auto side = replay.events().dominant;
   nlohmann::json out = nlohmann::json::object();
   for (const auto joint : {kinect_v2::shoulder(side), kinect_v2::elbow(side), kinect_v2::wrist(side)}) {
@@ -243,11 +265,11 @@ std::string orientation_file_name(const std::string& identity) {
 
 /// A session without a Kinect body: each watch's own orientation on the grid, and the clocks.
 void write_watch_only(pipeline::Replay& replay, const ReplayCommandOptions& options) {
-  std::vector<std::unique_ptr<std::ofstream>> files;
+  std::vector<std::unique_ptr<OutputStream>> files;
   for (const auto& watch : replay.watches()) {
     files.push_back(
-        std::make_unique<std::ofstream>(options.out + "/" + orientation_file_name(watch.identity)));
-    *files.back() << "t_ms,w,x,y,z\n";
+        std::make_unique<OutputStream>(options.out + "/" + orientation_file_name(watch.identity)));
+    files.back()->stream() << "t_ms,w,x,y,z\n";
   }
   char line[160];
   replay.run([&](const pipeline::ReplayFrame& frame) {
@@ -258,13 +280,9 @@ void write_watch_only(pipeline::Replay& replay, const ReplayCommandOptions& opti
         std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g,%.17g\n", q->w(), q->x(), q->y(), q->z());
       else
         std::snprintf(line, sizeof line, ",nan,nan,nan,nan\n");
-      *files[w] << t << line;
+      files[w]->stream() << t << line;
     }
   });
-  for (auto& file : files) {
-    file->close();
-    if (!*file) throw std::runtime_error("writing the outputs in " + options.out + " failed");
-  }
   nlohmann::json watches = nlohmann::json::array();
   for (const auto& watch : replay.watches())
     watches.push_back({{"sensor", watch.identity},
@@ -282,9 +300,23 @@ void write_watch_only(pipeline::Replay& replay, const ReplayCommandOptions& opti
       {"units", {{"time", "ms"}, {"quaternion", "w,x,y,z"}}},
       {"orientation", "earth_q_sensor as the watch reports it (uncalibrated)"},
       {"watches", watches}};
-  std::ofstream(options.out + "/report.json") << report.dump(2) << '\n';
+  OutputFile report_file(options.out + "/report.json");
+  report_file.write(report.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
+  for (auto& file : files) file->commit();
+  report_file.commit();
   std::printf("watch-only session: %zu watches, %lld frames; orientation_<sensor>.csv in %s\n",
               replay.watches().size(), static_cast<long long>(replay.frame_count()), options.out.c_str());
+}
+
+/// --out must be a directory or a new name (created).
+void prepare_output_directory(const std::string& out) {
+  namespace fs = std::filesystem;
+  std::error_code error;
+  const fs::file_status status = fs::status(out, error);
+  if (fs::exists(status) && !fs::is_directory(status))
+    throw command_line_error("--out " + out + " exists and is not a directory");
+  fs::create_directories(out, error);
+  if (error) throw std::runtime_error("cannot create the directory " + out + ": " + error.message());
 }
 
 void run(const ReplayCommandOptions& options) {
@@ -301,7 +333,7 @@ void run(const ReplayCommandOptions& options) {
     replay_options.frame = Nanoseconds(static_cast<std::int64_t>(std::llround(options.frame_ms * 1e6)));
   if (options.calibration == "auto") replay_options.calibration_mode = pipeline::CalibrationMode::automatic;
   if (options.calibration == "poses") replay_options.calibration_mode = pipeline::CalibrationMode::poses;
-  std::filesystem::create_directories(options.out);
+  prepare_output_directory(options.out);
 
   pipeline::Replay replay(options.input, replay_options);
   replay.prepare();
@@ -312,15 +344,15 @@ void run(const ReplayCommandOptions& options) {
   const auto& setups = replay_options.setups;
   const auto frame_count = static_cast<std::size_t>(replay.frame_count());
 
-  std::vector<std::unique_ptr<std::ofstream>> trace_files, bvh_files;
+  std::vector<std::unique_ptr<OutputStream>> trace_files, bvh_files;
   std::vector<std::unique_ptr<io::BvhWriter<double>>> bvh;
   for (const Setup setup : setups) {
     const std::string name = to_string(setup);
-    trace_files.push_back(std::make_unique<std::ofstream>(options.out + "/trace_" + name + ".csv"));
-    *trace_files.back() << "t_ms,x,y,z\n";
-    bvh_files.push_back(std::make_unique<std::ofstream>(options.out + "/motion_" + name + ".bvh"));
-    bvh.push_back(std::make_unique<io::BvhWriter<double>>(*bvh_files.back(), replay.skeleton(), frame_count,
-                                                          replay.frame()));
+    trace_files.push_back(std::make_unique<OutputStream>(options.out + "/trace_" + name + ".csv"));
+    trace_files.back()->stream() << "t_ms,x,y,z\n";
+    bvh_files.push_back(std::make_unique<OutputStream>(options.out + "/motion_" + name + ".bvh"));
+    bvh.push_back(std::make_unique<io::BvhWriter<double>>(bvh_files.back()->stream(), replay.skeleton(),
+                                                          frame_count, replay.frame()));
   }
   // Board-plane polylines for the figure: points inside shape windows, broken at window edges.
   std::vector<std::vector<std::vector<Eigen::Vector2d>>> figure(setups.size());
@@ -375,7 +407,7 @@ void run(const ReplayCommandOptions& options) {
         std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g\n", p->x(), p->y(), p->z());
       else
         std::snprintf(line, sizeof line, ",nan,nan,nan\n");
-      *trace_files[s] << t << line;
+      trace_files[s]->stream() << t << line;
       if (frame.body[s]) {
         rest[s] = *frame.body[s];
       } else if (rest[s].world_q_bone.empty()) {
@@ -407,13 +439,8 @@ void run(const ReplayCommandOptions& options) {
           100.0 * static_cast<double>(done) / static_cast<double>(std::max<std::size_t>(1, frame_count)));
   });
   if (progress) std::fprintf(stderr, "\n");
-  for (std::size_t s = 0; s < setups.size(); ++s) {
-    bvh[s]->finish();
-    trace_files[s]->close();
-    bvh_files[s]->close();
-    if (!*trace_files[s] || !*bvh_files[s])
-      throw std::runtime_error("writing the outputs in " + options.out + " failed");
-  }
+  for (std::size_t s = 0; s < setups.size(); ++s) bvh[s]->finish();
+  std::unique_ptr<OutputStream> svg;
 
   nlohmann::json report;
   report["input"] = options.input;
@@ -451,7 +478,19 @@ void run(const ReplayCommandOptions& options) {
   for (std::size_t s = 0; s < setups.size(); ++s) missing[to_string(setups[s])] = replay.missing()[s];
   report["frames_without_trace"] = missing;
 
-  if (board) {
+  // Without one tracked Kinect joint the traces rest on positions the Kinect
+  // itself marks as guesses: no table, and the report says why.
+  const auto& lengths_found = replay.bone_lengths().length;
+  const bool any_tracked = std::any_of(lengths_found.begin(), lengths_found.end(),
+                                       [](const std::optional<double>& l) { return l.has_value(); });
+  if (board && !any_tracked) {
+    const char* reason =
+        "the session's Kinect body has no tracked joint (no frame with both ends of a bone tracked)";
+    std::printf("Table I: not computed: %s\n", reason);
+    report["table1"] = nullptr;
+    report["table1_refusal"] = reason;
+  }
+  if (board && any_tracked) {
     nlohmann::json table = nlohmann::json::object();
     std::printf("Table I: distance of the large rectangle and circle traces to the ground truth [cm]\n");
     std::printf("%-6s %-10s %9s %9s %13s %13s %8s\n", "setup", "shape", "fit_mean", "fit_std",
@@ -463,6 +502,8 @@ void run(const ReplayCommandOptions& options) {
         const std::string name = shape == BoardShapeId::large_rectangle ? "rectangle" : "circle";
         if (!value.metrics) {
           entry[name] = {{"trace_points", value.trace_points}};
+          std::printf("%-6s %-10s no trace points in the shape's windows\n", to_string(setups[s]),
+                      name.c_str());
           continue;
         }
         const auto& m = *value.metrics;
@@ -489,8 +530,8 @@ void run(const ReplayCommandOptions& options) {
     const char* colours[] = {"#d62728", "#1f77b4", "#2ca02c", "#9467bd"};
     for (std::size_t s = 0; s < setups.size(); ++s)
       panels.push_back({std::string("setup ") + to_string(setups[s]), figure[s], colours[s % 4]});
-    std::ofstream svg(options.out + "/traces.svg");
-    io::write_svg_figure(svg, pattern, panels);
+    svg = std::make_unique<OutputStream>(options.out + "/traces.svg");
+    io::write_svg_figure(svg->stream(), pattern, panels);
   }
   if (truth) {
     nlohmann::json errors = nlohmann::json::object();
@@ -522,11 +563,20 @@ void run(const ReplayCommandOptions& options) {
       io::SvgFigureOptions svg_options;
       svg_options.closed_pattern = false;
       svg_options.margin_m = 0.03;
-      std::ofstream svg(options.out + "/traces.svg");
-      io::write_svg_figure(svg, truth_figure, panels, svg_options);
+      svg = std::make_unique<OutputStream>(options.out + "/traces.svg");
+      io::write_svg_figure(svg->stream(), truth_figure, panels, svg_options);
     }
   }
-  std::ofstream(options.out + "/report.json") << report.dump(2) << '\n';
+  OutputFile report_file(options.out + "/report.json");
+  report_file.write(report.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
+  // Every output is complete: only now do they replace what the directory held.
+  for (std::size_t s = 0; s < setups.size(); ++s) {
+    trace_files[s]->commit();
+    bvh_files[s]->commit();
+  }
+  if (svg) svg->commit();
+  report_file.commit();
+  std::fflush(stdout);
 }
 
 }  // namespace
@@ -540,7 +590,7 @@ void register_replay(CLI::App& app) {
       ->check(CLI::IsMember({"K", "KW", "KWA", "fused", "all"}))
       ->capture_default_str();
   command->add_option("--frame-ms", options->frame_ms, "frame time (default: the session's, else 10)")
-      ->check(CLI::PositiveNumber);
+      ->check(FiniteRange(0.1, 10000));
   command
       ->add_option("--calibration", options->calibration,
                    "watch calibration: poses (alignment and default pose) or auto (from motion against the "

@@ -15,7 +15,6 @@
 
 #include <cinttypes>
 #include <cstdio>
-#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <memory>
@@ -23,10 +22,10 @@
 #include <presentpostures/io/csv.hpp>
 #include <presentpostures/resample.hpp>
 #include <string>
-#include <system_error>
 #include <vector>
 
 #include "commands.hpp"
+#include "output.hpp"
 
 namespace presentpostures::cli {
 namespace {
@@ -70,6 +69,13 @@ void append_number(std::string& out, double value) {
   out += buffer;
 }
 
+/// The row's w,x,y,z fields as written, for a message.
+std::string csv_row_values(const io::CsvReader& csv) {
+  std::string text;
+  for (std::size_t i = 1; i <= 4; ++i) text += (i > 1 ? "," : "") + io::printable_excerpt(csv.field(i));
+  return text;
+}
+
 OrientationSeriesd read_samples(const std::string& path) {
   std::ifstream file(path);
   if (!file) throw InputError({path, std::nullopt, std::nullopt, std::nullopt}, "cannot open file");
@@ -77,12 +83,15 @@ OrientationSeriesd read_samples(const std::string& path) {
   csv.expect_header({"t_ms", "w", "x", "y", "z"});
   OrientationSeriesd series;
   while (csv.next_row()) {
-    const Nanoseconds t = csv.milliseconds(0);
+    const Nanoseconds t = csv.time_ms(0);
     const Quaterniond q = from_wxyz(csv.number(1), csv.number(2), csv.number(3), csv.number(4));
     switch (series.push(t, q)) {
       case SampleStatus::accepted: break;
       case SampleStatus::not_finite: csv.fail_row("NaN or infinite quaternion");
-      case SampleStatus::zero: csv.fail_row("zero quaternion");
+      case SampleStatus::zero:
+        csv.fail_row(q.coeffs().isZero(0)
+                         ? std::string("zero quaternion")
+                         : "quaternion (" + csv_row_values(csv) + ") is too small or too large to normalise");
       case SampleStatus::duplicate_time: csv.fail_row("duplicate time " + exact_ms(t) + " ms");
       case SampleStatus::out_of_order:
         csv.fail_row("time " + exact_ms(t) +
@@ -90,32 +99,6 @@ OrientationSeriesd read_samples(const std::string& path) {
     }
   }
   return series;
-}
-
-void write_atomically(const std::string& path, const std::string& text) {
-  namespace fs = std::filesystem;
-  const fs::path target(path);
-  fs::path temporary = target;
-  temporary += ".tmp-presentpostures";
-  {
-    std::ofstream file(temporary, std::ios::binary | std::ios::trunc);
-    if (!file) throw InputError({path, std::nullopt, std::nullopt, std::nullopt}, "cannot write output file");
-    file << text;
-    file.flush();
-    if (!file) {
-      std::error_code ignored;
-      fs::remove(temporary, ignored);
-      throw InputError({path, std::nullopt, std::nullopt, std::nullopt}, "writing the output file failed");
-    }
-  }
-  std::error_code error;
-  fs::rename(temporary, target, error);
-  if (error) {
-    std::error_code ignored;
-    fs::remove(temporary, ignored);
-    throw InputError({path, std::nullopt, std::nullopt, std::nullopt},
-                     "cannot rename into place: " + error.message());
-  }
 }
 
 void run(const ResampleOptions& options) {
@@ -131,6 +114,7 @@ void run(const ResampleOptions& options) {
                        "--max-gap-ms must not be negative");
     gap = GapPolicy::invalid_beyond(max_gap);
   }
+  if (!options.output.empty()) refuse_output_naming_input(options.output, {options.input}, "-o");
   const OrientationSeriesd series = read_samples(options.input);
 
   std::string out = "t_ms,w,x,y,z\n";
@@ -141,7 +125,10 @@ void run(const ResampleOptions& options) {
     const std::int64_t first = grid.first_at_or_after(series.times().front());
     const std::int64_t last = grid.last_at_or_before(series.times().back());
     if (last >= first) {
-      const auto count = static_cast<std::size_t>(last - first + 1);
+      // The output is held in memory: its frame count is capped (docs/robustness.md).
+      const auto count = static_cast<std::size_t>(io::check_count(
+          static_cast<std::uint64_t>(last - first) + 1, io::InputLimits::max_frames,
+          {"command line", std::nullopt, std::nullopt, std::nullopt}, "--frame-ms: output frames"));
       std::vector<Quaterniond> q(count);
       std::vector<FrameStatus> status(count);
       resample_channel(grid, first, count, series.times().data(), series.samples().data(), series.size(), gap,
@@ -159,9 +146,10 @@ void run(const ResampleOptions& options) {
     }
   }
   if (options.output.empty()) {
-    std::cout << out << std::flush;
+    std::cout << out;
+    check_stdout();
   } else {
-    write_atomically(options.output, out);
+    write_output_file(options.output, out);
   }
 }
 

@@ -6,7 +6,6 @@
 // the session log's receive clock, exact to the nanosecond).
 
 #include <cstdio>
-#include <fstream>
 #include <memory>
 #include <presentpostures/io/bvh.hpp>
 #include <presentpostures/io/csv.hpp>
@@ -15,6 +14,7 @@
 #include <string>
 
 #include "commands.hpp"
+#include "output.hpp"
 
 namespace presentpostures::cli {
 namespace {
@@ -26,7 +26,13 @@ struct SimulateOptions {
   std::string motion;
 };
 
+/// The longest --duration-s: four hours, within what replay accepts at 10 ms frames.
+constexpr double max_simulated_s = 4 * 3600;
+
 void run(const SimulateOptions& options) {
+  refuse_output_naming_input(options.truth, {options.output}, "--truth");
+  refuse_output_naming_input(options.output, {options.motion}, "-o");
+  refuse_output_naming_input(options.truth, {options.motion}, "--truth");
   // --motion: the recorded BVH drives the presenter (retargeted onto the
   // Kinect skeleton, sim/bvh_presenter.hpp), scaled to a seeded height.
   std::unique_ptr<sim::Presenter> presenter;
@@ -39,19 +45,19 @@ void run(const SimulateOptions& options) {
                                                     presenter_options, options.motion);
   }
   sim::Simulator simulator(options.simulation, std::move(presenter));
-  std::ofstream truth(options.truth);
-  if (!truth)
-    throw InputError({options.truth, std::nullopt, std::nullopt, std::nullopt}, "cannot create file");
-  truth << "t_ms,x,y,z\n";
-  io::SessionLogWriter log(options.output, "simulated host clock");
+  OutputFile truth(options.truth);
+  truth.write("t_ms,x,y,z\n");
+  StagedPath output(options.output);
+  io::SessionLogWriter log(output.write_path(), "simulated host clock");
   char line[160];
   simulator.run(log, [&](Nanoseconds t, const Eigen::Vector3d& wrist) {
     std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g\n", wrist.x(), wrist.y(), wrist.z());
-    truth << io::format_decimal_ms(t) << line;
+    truth.write(io::format_decimal_ms(t));
+    truth.write(line);
   });
   log.close();
-  truth.close();
-  if (!truth) throw std::runtime_error("writing " + options.truth + " failed");
+  truth.commit();
+  output.commit();
 }
 
 }  // namespace
@@ -60,7 +66,9 @@ void register_simulate(CLI::App& app) {
   auto options = std::make_shared<SimulateOptions>();
   CLI::App* command =
       app.add_subcommand("simulate", "Write a seeded synthetic session log and its ground truth");
-  command->add_option("--seed", options->simulation.seed, "random seed (same seed, same bytes)")->required();
+  command->add_option("--seed", options->simulation.seed, "random seed (same seed, same bytes)")
+      ->required()
+      ->check(UnsignedInteger64());
   command
       ->add_option("--setting", options->simulation.setting,
                    "1: presenter faces the Kinect, 2: faces the board")
@@ -69,11 +77,11 @@ void register_simulate(CLI::App& app) {
   command
       ->add_option("--duration-s", options->simulation.duration_s,
                    "session length; default: calibration plus five rounds of the pattern")
-      ->check(CLI::PositiveNumber);
+      ->check(FiniteRange(1e-3, max_simulated_s));
   command
       ->add_option("--pen-speed", options->simulation.pen_speed,
                    "pen speed along the pattern, m/s (default: drawn from 0.25-0.35 by the seed)")
-      ->check(CLI::Range(0.05, 2.0));
+      ->check(FiniteRange(0.05, 2.0));
   command
       ->add_option("--motion", options->motion,
                    "drive the presenter from a recorded BVH (CMU skeleton names, first frame a T-pose)")

@@ -35,7 +35,7 @@ void run(const SyncOptions& options) {
   io::CsvReader csv(file, options.input);
   csv.expect_header({"receive_ms", "timestamp_ms"});
   ClockEstimator estimator;
-  while (csv.next_row()) estimator.add(csv.milliseconds(0), csv.milliseconds(1));
+  while (csv.next_row()) estimator.add(csv.time_ms(0), csv.time_ms(1));
 
   const bool skew = options.model == "skew";
   nlohmann::json out;

@@ -7,14 +7,18 @@
 
 #include <CLI/CLI.hpp>
 
+#include <cmath>
 #include <csignal>
 #include <cstdint>
 #include <cstdio>
 #include <functional>
 #include <optional>
 #include <presentpostures/adapters/udp_receiver.hpp>
+#include <presentpostures/io/validate.hpp>
 #include <string>
 #include <vector>
+
+#include "output.hpp"
 
 namespace presentpostures::cli {
 
@@ -36,6 +40,9 @@ inline void install_stop_signal_handlers() {
 
 inline bool stop_signal_received() { return detail::stop_signal != 0; }
 
+/// The largest --max-sensors.
+inline constexpr std::size_t max_sensors_limit = 4094;
+
 /// --bind, --port, --max-sensors, --allow and --duration-s, into `options` and `duration_s`.
 inline void add_receiver_options(CLI::App* command, adapters::UdpReceiverOptions& options,
                                  double& duration_s) {
@@ -43,10 +50,16 @@ inline void add_receiver_options(CLI::App* command, adapters::UdpReceiverOptions
       ->capture_default_str();
   command->add_option("--port", options.port, "UDP port (0: any free port, printed on stderr)")
       ->capture_default_str();
+  // receive writes one XDF stream per sensor: the readers accept 4096 streams, two are the events and Kinect.
   command->add_option("--max-sensors", options.max_sensors, "most distinct (source, sensor_id) pairs tracked")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(std::size_t{1}, max_sensors_limit));
   command->add_option("--allow", options.allowed_sources, "accept only these source addresses (repeatable)");
+  command
+      ->add_option("--admit-after", options.admission_packets,
+                   "track a new sensor after this many consecutive plausible packets (0: at once)")
+      ->capture_default_str()
+      ->check(CLI::Range(std::size_t{0}, std::size_t{100}));
   command
       ->add_option("--receive-buffer-bytes", options.receive_buffer_bytes,
                    "SO_RCVBUF request (0: system default)")
@@ -54,11 +67,12 @@ inline void add_receiver_options(CLI::App* command, adapters::UdpReceiverOptions
       ->check(CLI::NonNegativeNumber);
   command
       ->add_option("--duration-s", duration_s, "stop after this many seconds (default: until SIGINT/SIGTERM)")
-      ->check(CLI::PositiveNumber);
+      ->check(FiniteRange(1e-6, io::InputLimits::max_duration_s));
 }
 
-/// Prints, once a second, the rate and loss of every sensor and the
-/// rejection counts, from the receiver's counters.
+/// Prints, once a second, the rejection counts and the rate and loss of the
+/// first report_max_sensors sensors (then one line for the rest), from the
+/// receiver's counters: a report stays a few kB whatever the senders do.
 class ReceiverReport {
  public:
   explicit ReceiverReport(const adapters::UdpReceiver& receiver) : receiver_(receiver) {}
@@ -73,11 +87,16 @@ class ReceiverReport {
     for (std::size_t reason = 0; reason < adapters::receive_rejection_count; ++reason)
       std::fprintf(stderr, " %s %llu", adapters::to_string(static_cast<adapters::ReceiveRejection>(reason)),
                    static_cast<unsigned long long>(counters.rejected[reason]));
-    std::fprintf(stderr, ", off_unit %llu\n", static_cast<unsigned long long>(counters.off_unit));
+    std::fprintf(stderr, ", off_unit %llu, held %llu\n", static_cast<unsigned long long>(counters.off_unit),
+                 static_cast<unsigned long long>(counters.held));
     const auto& sensors = receiver_.sensors();
     last_packets_.resize(sensors.size(), 0);
     for (std::size_t i = 0; i < sensors.size(); ++i) {
       const adapters::SensorCounters& sensor = sensors[i];
+      if (i >= report_max_sensors) {
+        last_packets_[i] = sensor.packets();
+        continue;
+      }
       const std::uint64_t packets = sensor.packets();
       const double rate = seconds > 0 ? static_cast<double>(packets - last_packets_[i]) / seconds : 0.0;
       const std::uint64_t lost = sensor.estimated_lost();
@@ -89,7 +108,11 @@ class ReceiverReport {
                    static_cast<unsigned long long>(sensor.timestamp_backwards()), sensor.period_ms());
       last_packets_[i] = packets;
     }
+    if (sensors.size() > report_max_sensors)
+      std::fprintf(stderr, "  ... and %zu more sensors\n", sensors.size() - report_max_sensors);
   }
+
+  static constexpr std::size_t report_max_sensors = 16;
 
  private:
   const adapters::UdpReceiver& receiver_;
@@ -143,7 +166,7 @@ Nanoseconds run_receiver_loop(adapters::UdpReceiver& receiver, std::optional<Nan
 /// --duration-s as a duration; nullopt (run until a signal) for 0.
 inline std::optional<Nanoseconds> duration_from_seconds(double seconds) {
   if (!(seconds > 0)) return std::nullopt;
-  return Nanoseconds(static_cast<std::int64_t>(seconds * 1e9));
+  return Nanoseconds(static_cast<std::int64_t>(std::llround(seconds * 1e9)));  // at most 3.2e16 ns
 }
 
 /// The dotted text of a packet's source address, formatted again only

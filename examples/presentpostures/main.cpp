@@ -4,6 +4,7 @@
 #include <presentpostures/version.hpp>
 
 #include "commands.hpp"
+#include "output.hpp"
 
 int main(int argc, char** argv) {
   CLI::App app{"presentpostures: fuse Kinect v2 skeletons with smartwatch IMU orientations"};
@@ -25,6 +26,9 @@ int main(int argc, char** argv) {
 
   try {
     app.parse(argc, argv);
+    // A full disk or closed stdout is an error, not a silent success.
+    presentpostures::cli::check_stdout();
+    if (std::fclose(stdout) != 0) throw std::runtime_error("writing to standard output failed");
   } catch (const CLI::CallForHelp& e) {
     return app.exit(e);
   } catch (const CLI::CallForAllHelp& e) {
