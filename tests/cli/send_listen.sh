@@ -22,18 +22,34 @@ fail() {
 }
 
 # Starts listen (or another receiving COMMAND) on a free loopback port; sets listen_pid and port.
+# The output files exist before the child starts (it only appends to them), so polling them never
+# races the child's own redirections; the wait is generous (60 s) for a loaded machine.
 start_listen() {
   local name=$1
   shift
-  "$cli" "${COMMAND:-listen}" --bind 127.0.0.1 --port 0 "$@" >"$work/$name.out" 2>"$work/$name.err" &
+  : >"$work/$name.out"
+  : >"$work/$name.err"
+  "$cli" "${COMMAND:-listen}" --bind 127.0.0.1 --port 0 "$@" >>"$work/$name.out" 2>>"$work/$name.err" &
   listen_pid=$!
   port=
-  for _ in $(seq 100); do
-    port=$(sed -n 's/.*udp receiver on 127\.0\.0\.1:\([0-9][0-9]*\).*/\1/p' "$work/$name.err")
+  for _ in $(seq 600); do
+    port=$(sed -n 's/.*udp receiver on 127\.0\.0\.1:\([0-9][0-9]*\).*/\1/p' "$work/$name.err" || true)
     [ -n "$port" ] && return 0
+    kill -0 "$listen_pid" 2>/dev/null || fail "listen ($name) exited before reporting its port"
     sleep 0.1
   done
   fail "listen did not report its port"
+}
+
+# Waits (up to 60 s) until the receiver's once-a-second report counts at least $2 accepted packets.
+wait_accepted() {
+  local name=$1 want=$2 got
+  for _ in $(seq 600); do
+    got=$(sed -n 's/.* sensors, \([0-9][0-9]*\) packets,.*/\1/p' "$work/$name.err" | tail -1 || true)
+    [ -n "$got" ] && [ "$got" -ge "$want" ] && return 0
+    sleep 0.1
+  done
+  fail "the receiver ($name) counted ${got:-no} packets of $want"
 }
 
 # Waits for listen to exit; checks status 0 and the final summary line.
@@ -56,7 +72,7 @@ roundtrip)
   start_listen roundtrip
   "$cli" send "$work/packets.csv" --to "127.0.0.1:$port" --speed 10 2>"$work/send.err" || fail "send failed"
   grep -q "sent $rows of $rows packets" "$work/send.err" || fail "send did not send $rows packets"
-  sleep 0.5
+  wait_accepted roundtrip "$rows"
   kill -INT "$listen_pid"
   finish_listen roundtrip
   head -1 "$work/roundtrip.out" | grep -qx 'receive_ns,source,sensor_id,timestamp_ms,w,x,y,z' || fail "bad CSV header"
@@ -117,7 +133,7 @@ replay)
   # What `receive` records (watches only: no Kinect, no bone assignment) replays into orientations.
   COMMAND=receive start_listen receive -o "$work/session.xdf"
   "$cli" send "$work/packets.csv" --to "127.0.0.1:$port" --speed 10 2>"$work/send.err" || fail "send failed"
-  sleep 0.5
+  wait_accepted receive "$rows"
   kill -INT "$listen_pid"
   wait "$listen_pid" || fail "receive exited with $?"
   listen_pid=
