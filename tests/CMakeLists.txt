@@ -84,6 +84,9 @@ if(TARGET presentpostures::metrics)
   presentpostures_add_test(test_bvh_presenter test_bvh_presenter.cpp LIBS presentpostures::metrics)
   # Simulator and replay end to end (sim/, pipeline/: they also need nlohmann_json).
   find_package(nlohmann_json 3 REQUIRED)
+  # Issue 22: validate.hpp, event fields, resampler spans, duplicates, receiver admission.
+  presentpostures_add_test(test_input_validation test_input_validation.cpp
+                           LIBS presentpostures::metrics nlohmann_json::nlohmann_json Threads::Threads)
   presentpostures_add_test(test_replay test_replay.cpp SLOW LIBS presentpostures::metrics nlohmann_json::nlohmann_json
                            SHARDS fusion auto_calibration setting2 table1)
 endif()

@@ -88,3 +88,14 @@ presentpostures_add_cli_test(cli_replay_cmu_truth
   "EXPECT_FILE=${CMAKE_CURRENT_BINARY_DIR}/cmu_replay/traces.svg"
   "EXPECT_FILE_CONTENT=<svg .*truth \\(writing frames\\).*setup KW<.*<polyline")
 set_tests_properties(cli_replay_cmu_truth PROPERTIES FIXTURES_REQUIRED cli_cmu)
+
+# Issue 22: hostile and careless input (tests/cli/hostile.sh; the files are tests/data/adversarial/).
+find_package(nlohmann_json 3 REQUIRED)
+add_executable(session_mutate_helper ${CMAKE_CURRENT_SOURCE_DIR}/../session_mutate_helper.cpp)
+target_link_libraries(session_mutate_helper PRIVATE presentpostures::presentpostures presentpostures_strict_warnings
+                                                    nlohmann_json::nlohmann_json)
+foreach(group files options outputs sessions)
+  add_test(NAME cli_hostile_${group}
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/hostile.sh ${cli} ${PRESENTPOSTURES_TEST_DATA_DIR} ${bundled}
+                   $<TARGET_FILE:session_mutate_helper> ${group})
+endforeach()

@@ -1,0 +1,333 @@
+// Issue 22: the checks every reader shares (io/validate.hpp), the event
+// fields (pipeline/session_events.hpp), and the bounds that do not depend on
+// a cap: a resampler gap in O(1) memory, nearest neighbours on duplicates,
+// the receiver's admission of new sensors. The command-line behaviour is in
+// cli/hostile.sh.
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <presentpostures/adapters/udp_receiver.hpp>
+#include <presentpostures/adapters/udp_sender.hpp>
+#include <presentpostures/io/validate.hpp>
+#include <presentpostures/metrics.hpp>
+#include <presentpostures/pipeline/session_events.hpp>
+#include <presentpostures/resample.hpp>
+#include <random>
+#include <string>
+#include <vector>
+
+using namespace presentpostures;
+using namespace std::chrono_literals;
+
+namespace {
+
+const InputPosition here{"test", 3, 4, std::nullopt};
+
+std::string message_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST_CASE("positions: finite and within +-1e6 m, refused with the position", "[validate]") {
+  CHECK(io::check_position_m(1e6, here, "x") == 1e6);
+  CHECK(io::check_position_m(-1e6, here, "x") == -1e6);
+  CHECK(io::check_position_m(-0.0, here, "x") == 0.0);
+  for (const double bad :
+       {1e6 * (1 + 1e-15), -1.000001e6, 1e200, std::nan(""), std::numeric_limits<double>::infinity()}) {
+    INFO(bad);
+    const std::string message = message_of([&] { io::check_position_m(bad, here, "Head.x"); });
+    CHECK(message.rfind("test:3:4: Head.x: position ", 0) == 0);
+  }
+  // Within the limit no squared distance overflows, even in float.
+  const float far = static_cast<float>(io::InputLimits::max_position_m);
+  CHECK(std::isfinite((2 * far) * (2 * far) * 3));
+}
+
+TEST_CASE("quaternions: finite, norm within 0.1 of 1 (scaled), zero only where allowed", "[validate]") {
+  CHECK_NOTHROW(io::check_quaternion(1, 0, 0, 0, here, "q", false));
+  CHECK_NOTHROW(io::check_quaternion(0.5, 0.5, 0.5, 0.5, here, "q", false));
+  CHECK_NOTHROW(io::check_quaternion(1.09, 0, 0, 0, here, "q", false));
+  CHECK_NOTHROW(io::check_quaternion(0, 0, 0, 0, here, "q", true));
+  CHECK_THROWS_AS(io::check_quaternion(0, 0, 0, 0, here, "q", false), InputError);
+  CHECK_THROWS_AS(io::check_quaternion(1.11, 0, 0, 0, here, "q", false), InputError);
+  CHECK_THROWS_AS(io::check_quaternion(std::nan(""), 0, 0, 0, here, "q", true), InputError);
+  // The norm of a huge quaternion is computed, not overflowed to inf.
+  const std::string huge = message_of([] { io::check_quaternion(1e300, 1e300, 0, 0, here, "q", false); });
+  CHECK(huge.find("quaternion norm 1.4142135623730952e+300 is not within 0.1 of 1") != std::string::npos);
+  const std::string tiny = message_of([] { io::check_quaternion(1e-320, 0, 0, 0, here, "q", false); });
+  CHECK(tiny.find("quaternion norm 1e-320 is not within 0.1 of 1") != std::string::npos);
+}
+
+TEST_CASE("times, frame periods, counts, durations", "[validate]") {
+  CHECK(io::check_time_s(1e9, here, "t") == Nanoseconds(1'000'000'000'000'000'000));
+  CHECK(io::check_time_s(-2.5, here, "t") == Nanoseconds(-2'500'000'000));
+  for (const double bad : {1e9 + 1, 9.3e9, std::nan(""), -std::numeric_limits<double>::infinity()})
+    CHECK_THROWS_AS(io::check_time_s(bad, here, "t"), InputError);
+  CHECK(io::check_frame_ms(10, here, "f") == 10ms);
+  CHECK(io::check_frame_ms(0.1, here, "f") == 100us);
+  CHECK(io::check_frame_ms(10000, here, "f") == 10s);
+  for (const double bad : {0.0, 0.001, 0.0999, 10000.1, -10.0, std::nan("")})
+    CHECK_THROWS_AS(io::check_frame_ms(bad, here, "f"), InputError);
+  CHECK_THROWS_AS(io::check_frame(Nanoseconds(99'999), here, "f"), InputError);
+  CHECK(io::check_count(5, 5, here, "n") == 5);
+  CHECK(message_of([] { io::check_count(6, 5, here, "frames"); }) ==
+        "test:3:4: frames: 6 is more than the limit of 5");
+  CHECK(io::check_duration_s(3.2e7, here, "d") == 3.2e7);
+  for (const double bad : {0.0, -1.0, 3.3e7, 9.3e9, std::nan("")})
+    CHECK_THROWS_AS(io::check_duration_s(bad, here, "d"), InputError);
+}
+
+TEST_CASE("UTF-8: RFC 3629's invalid forms are found at their byte", "[validate]") {
+  CHECK(io::invalid_utf8_offset("plain ASCII") == std::string_view::npos);
+  CHECK(io::invalid_utf8_offset("\xC3\xA9t\xC3\xA9 \xE2\x82\xAC \xF0\x9F\x98\x80") == std::string_view::npos);
+  CHECK(io::invalid_utf8_offset("\xF4\x8F\xBF\xBF") == std::string_view::npos);  // U+10FFFF
+  CHECK(io::invalid_utf8_offset("ab\xFF") == 2);                                 // never in UTF-8
+  CHECK(io::invalid_utf8_offset("a\x80") == 1);                                  // lone continuation
+  CHECK(io::invalid_utf8_offset("a\xC0\x80") == 1);                              // overlong NUL
+  CHECK(io::invalid_utf8_offset("\xE0\x80\xAF") == 0);                           // overlong '/'
+  CHECK(io::invalid_utf8_offset("\xED\xA0\x80") == 0);                           // surrogate U+D800
+  CHECK(io::invalid_utf8_offset("\xF4\x90\x80\x80") == 0);                       // U+110000
+  CHECK(io::invalid_utf8_offset("ok\xE2\x82") == 2);                             // truncated
+  CHECK_THROWS_AS(io::check_utf8("\xFF", here, "event"), InputError);
+}
+
+TEST_CASE("messages quote at most 80 bytes, control bytes escaped", "[validate]") {
+  CHECK(io::printable_excerpt("abc") == "abc");
+  CHECK(io::printable_excerpt(std::string("a\x01\x1b\xff", 4)) == "a\\x01\\x1B\\xFF");
+  const std::string long_field(10'000'000, '7');
+  CHECK(io::printable_excerpt(long_field) == std::string(80, '7') + "... (10000000 bytes)");
+}
+
+namespace {
+
+io::SessionEvent event(const std::string& json) { return {Nanoseconds(1'500'000'000), json}; }
+
+std::string event_error(const std::string& json) {
+  pipeline::SessionEvents events;
+  events.count = 1;  // the second event of the session
+  return message_of([&] { pipeline::detail::read_event(events, event(json), "s.xdf"); });
+}
+
+}  // namespace
+
+TEST_CASE("event fields of the wrong type or range name the event and the field", "[events]") {
+  CHECK(event_error(R"({"event":7})") == "s.xdf: event 2 (at 1.5 s), field 'event': not a string");
+  CHECK(event_error(R"({"event":"bone_assignment","dominant":1})") ==
+        "s.xdf: event 2 (at 1.5 s), field 'dominant': not a string");
+  CHECK(event_error(R"({"event":"bone_assignment","dominant":"middle"})").find("field 'dominant'") !=
+        std::string::npos);
+  CHECK(event_error(R"({"event":"bone_assignment","assignments":[{"role":3,"sensor":"a"}]})") ==
+        "s.xdf: event 2 (at 1.5 s), field 'role': not a string");
+  CHECK(event_error(R"({"event":"bone_assignment","assignments":[5]})").find("not an object") !=
+        std::string::npos);
+  CHECK(event_error(R"({"event":"bone_assignment","assignments":{}})").find("not an array") !=
+        std::string::npos);
+  CHECK(event_error(R"({"event":"shape","id":4,"begin_s":0,"end_s":1})") ==
+        "s.xdf: event 2 (at 1.5 s), field 'id': not a string");
+  CHECK(event_error(R"({"event":"shape","id":"large_circle","begin_s":"0","end_s":1})")
+            .find("field 'begin_s'") != std::string::npos);
+  CHECK(
+      event_error(R"({"event":"shape","id":"large_circle","begin_s":0,"end_s":1e300})") ==
+      "s.xdf: event 2, field 'end_s': time: time 1e+300 s is not finite or beyond +-1e9 s");
+  CHECK(event_error(R"({"event":"board","world_q_board_wxyz":[1,0,0,0],"world_p_board":"0,0,0"})") ==
+        "s.xdf: event 2 (at 1.5 s), field 'world_p_board': not an array of 3 numbers (metres)");
+  CHECK(event_error(R"({"event":"board","world_q_board_wxyz":[1,0,0,0],"world_p_board":[1e308,0,0]})")
+            .find("s.xdf: event 2, field 'world_p_board': coordinate: position 1e+308 m") == 0);
+  CHECK(event_error(R"({"event":"board","world_q_board_wxyz":[2,0,0,0],"world_p_board":[0,0,0]})")
+            .find("field 'world_q_board_wxyz': quaternion: quaternion norm 2") != std::string::npos);
+  CHECK(event_error(
+            R"({"event":"board","world_q_board_wxyz":[1,0,0,0],"world_p_board":[0,0,0],"pattern":1})") ==
+        "s.xdf: event 2 (at 1.5 s), field 'pattern': not a string");
+  CHECK(event_error(R"({"event":"session","frame_ms":0.001})") ==
+        "s.xdf: event 2, field 'frame_ms': frame_ms: frame period 0.001 ms is not within [0.1, 10000] ms");
+  CHECK(event_error(R"({"event":"session","frame_ms":"10"})").find("field 'frame_ms': not a finite number") !=
+        std::string::npos);
+  CHECK(event_error("[1,2]") == "s.xdf: event 2 (at 1.5 s): not a JSON object");
+  CHECK(event_error("{\"event\":\"x\xFF\"}") == "s.xdf: event 2 (at 1.5 s): not a JSON object");
+
+  // Valid events still read.
+  pipeline::SessionEvents events;
+  pipeline::detail::read_event(events, event(R"({"event":"session","frame_ms":10})"), "s.xdf");
+  pipeline::detail::read_event(
+      events,
+      event(
+          R"({"event":"bone_assignment","dominant":"left","assignments":[{"role":"arm_watch","sensor":"a-0"}]})"),
+      "s.xdf");
+  pipeline::detail::read_event(
+      events,
+      event(R"({"event":"board","world_q_board_wxyz":[1,0,0,0],"world_p_board":[0,1,2],"pattern":"paper"})"),
+      "s.xdf");
+  CHECK(events.frame_ms == 10.0);
+  CHECK(events.dominant == kinect_v2::Side::left);
+  CHECK(events.roles.at("a-0") == OrientationSource::arm_watch);
+  REQUIRE(events.board);
+  CHECK(events.board->world_p_board == Eigen::Vector3d(0, 1, 2));
+  CHECK(events.pattern);
+  CHECK(events.count == 3);
+}
+
+TEST_CASE("a gap of 1e6 frames costs O(1) memory and its frames equal the batch resampler's", "[resample]") {
+  const Quaterniond a = Quaterniond::Identity();
+  const Quaterniond b(Eigen::AngleAxisd(1.0, Eigen::Vector3d::UnitZ()));
+  StreamingResamplerd streaming(FrameGrid(Nanoseconds(0), 1ms), 1, {GapPolicy{}, 0, 64});
+  streaming.push(0, Nanoseconds(0), a);
+  streaming.push(0, 1'000s, b);  // 1e6 frames later
+  CHECK(streaming.pending_frames() <= 65);
+  Frame<double> frame;
+  std::int64_t pulled = 0;
+  std::size_t most_pending = 0;
+  while (streaming.pull(frame)) {
+    most_pending = std::max(most_pending, streaming.pending_frames());
+    if (frame.index % 99'991 == 0) {
+      const double s = static_cast<double>(frame.index) / 1e6;
+      CHECK(angular_distance(frame.q[0], slerp(a, b, s)) < 1e-12);
+    }
+    ++pulled;
+  }
+  CHECK(pulled == 1'000'000);  // every frame before the last sample (0 .. 1e6 - 1)
+  CHECK(most_pending <= 65);
+  streaming.close_all();
+  REQUIRE(streaming.pull(frame));
+  CHECK(frame.index == 1'000'000);
+  CHECK(angular_distance(frame.q[0], b) < 1e-12);
+  CHECK_FALSE(streaming.pull(frame));
+}
+
+TEST_CASE("spans: streaming equals batch with random gaps, small pending bounds, any push order",
+          "[resample]") {
+  std::mt19937 rng(22);
+  std::uniform_int_distribution<std::int64_t> step(1, 400);
+  std::uniform_real_distribution<double> angle(-3, 3);
+  std::vector<OrientationSeriesd> channels(3);
+  for (auto& series : channels) {
+    std::int64_t t = step(rng);
+    for (int i = 0; i < 60; ++i, t += step(rng) * (i % 13 == 0 ? 50 : 1))
+      series.push(std::chrono::milliseconds(t),
+                  Quaterniond(Eigen::AngleAxisd(angle(rng),
+                                                Eigen::Vector3d(angle(rng), 1, angle(rng)).normalized())));
+  }
+  const FrameGrid grid(Nanoseconds(0), 7ms);
+  const GapPolicy gap = GapPolicy::invalid_beyond(2s);
+  const auto check_equal = [&](const std::vector<OrientationSeriesd>& series,
+                               const std::vector<Frame<double>>& frames) {
+    const auto batch = resample(grid, series, 0, gap);
+    REQUIRE(frames.size() == batch.frame_count);
+    for (std::size_t k = 0; k < frames.size(); ++k)
+      for (std::size_t c = 0; c < series.size(); ++c) {
+        CHECK(frames[k].status[c] == batch.status_at(k, c));
+        if (frames[k].status[c] == FrameStatus::valid)
+          CHECK(frames[k].q[c].coeffs() == batch.at(k, c).coeffs());
+      }
+  };
+  Frame<double> frame;
+  SECTION("one channel, 4 pending frames: spans of up to 2,800 frames written as pull() reaches them") {
+    const std::vector<OrientationSeriesd> one{channels[0]};
+    StreamingResamplerd streaming(grid, 1, {gap, 0, 4});
+    std::vector<Frame<double>> frames;
+    for (std::size_t i = 0; i < one[0].size(); ++i) {
+      streaming.push(0, one[0].times()[i], one[0].samples()[i]);
+      CHECK(streaming.pending_frames() <= 5);
+      while (streaming.pull(frame)) frames.push_back(frame);
+    }
+    streaming.close_all();
+    while (streaming.pull(frame)) frames.push_back(frame);
+    check_equal(one, frames);
+  }
+  SECTION("three channels, each pushed whole in turn (the others lag by the whole session)") {
+    StreamingResamplerd streaming(grid, channels.size(), {gap, 0, 1 << 20});
+    std::vector<Frame<double>> frames;
+    for (std::size_t c = 0; c < channels.size(); ++c) {
+      for (std::size_t i = 0; i < channels[c].size(); ++i)
+        streaming.push(c, channels[c].times()[i], channels[c].samples()[i]);
+      streaming.close(c);
+      while (streaming.pull(frame)) frames.push_back(frame);
+    }
+    check_equal(channels, frames);
+    CHECK(streaming.missing_frames() == 0);
+  }
+}
+
+TEST_CASE("nearest neighbours on 40,000 duplicates: exact against brute force", "[metrics]") {
+  PointSet2d points(40000, Point2<double>(0.25, -1));
+  points.emplace_back(3, 4);
+  points.emplace_back(0.25, -1);
+  const NearestNeighbourIndex2d index(points);
+  CHECK(index.size() == points.size());
+  std::mt19937 rng(6);
+  std::uniform_real_distribution<double> u(-5, 5);
+  for (int q = 0; q < 200; ++q) {
+    const Point2<double> query = q == 0 ? Point2<double>(0.25, -1) : Point2<double>(u(rng), u(rng));
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& p : points) best = std::min(best, (p - query).squaredNorm());
+    const auto nearest = index.nearest(query);
+    CHECK(nearest.squared_distance == best);
+    CHECK((points[nearest.index] - query).squaredNorm() == best);
+  }
+  const auto metrics = shape_metrics(points, points);
+  REQUIRE(metrics);
+  CHECK(metrics->shape_fit.max == 0);
+  CHECK(metrics->shape_coverage.max == 0);
+}
+
+namespace {
+
+constexpr std::uint32_t loopback = 0x7F000001u;
+
+template <class OnPacket>
+void receive_until(adapters::UdpReceiver& receiver, std::uint64_t expected, OnPacket&& on_packet) {
+  Nanoseconds last = presentpostures::detail::steady_now();
+  while (receiver.counters().datagrams < expected &&
+         presentpostures::detail::steady_now() - last < std::chrono::seconds(10))
+    if (receiver.poll_once(on_packet) > 0) last = presentpostures::detail::steady_now();
+}
+
+}  // namespace
+
+TEST_CASE("admission: random valid-looking datagrams cannot take the sensor slots; a watch loses nothing",
+          "[udp_receiver]") {
+  adapters::UdpReceiverOptions options;
+  options.bind_address = "127.0.0.1";
+  options.port = 0;
+  options.receive_buffer_bytes = 16 << 20;
+  options.poll_timeout = 20ms;
+  options.max_sensors = 4;
+  adapters::UdpReceiver receiver(options);
+  adapters::UdpSender sender({loopback, receiver.port()});
+  std::mt19937 rng(24);
+  std::vector<adapters::SmartwatchPacket> packets;
+  // 1000 random sensors, one packet each (random ids and timestamps, unit quaternions), interleaved
+  // with one real watch: 50 packets 20 ms apart.
+  for (std::uint32_t i = 0; i < 1000; ++i) {
+    packets.push_back({static_cast<std::uint32_t>(rng()), static_cast<std::uint32_t>(rng()), 1, 0, 0, 0});
+    if (i % 20 == 0) packets.push_back({7, 1000 + 20 * (i / 20), 0, 1, 0, 0});
+  }
+  // A sender whose timestamps stand still, and one off the unit sphere: never admitted.
+  for (int i = 0; i < 10; ++i) packets.push_back({8, 5, 1, 0, 0, 0});
+  for (std::uint32_t i = 0; i < 10; ++i) packets.push_back({9, 10 * i, 3, 0, 0, 0});
+  sender.send(packets.data(), packets.size());
+  std::vector<std::uint32_t> watch_timestamps;
+  receive_until(receiver, packets.size(), [&](const adapters::ReceivedPacket& packet) {
+    CHECK(packet.sample.packet.sensor_id == 7);
+    watch_timestamps.push_back(packet.sample.packet.timestamp_ms);
+  });
+  const auto& counters = receiver.counters();
+  REQUIRE(counters.datagrams == packets.size());
+  CHECK(receiver.sensors().size() == 1);
+  CHECK(watch_timestamps.size() == 50);  // the held packets were handed on, in order
+  for (std::size_t i = 0; i < watch_timestamps.size(); ++i) CHECK(watch_timestamps[i] == 1000 + 20 * i);
+  CHECK(counters.accepted == 50);
+  CHECK(counters.held <= options.max_candidates * (options.admission_packets - 1));
+  CHECK(counters.accepted + counters.rejected_total() + counters.held == counters.datagrams);
+  CHECK(counters.rejected_count(adapters::ReceiveRejection::not_admitted) > 900);
+  CHECK(counters.rejected_count(adapters::ReceiveRejection::sensor_cap_reached) == 0);
+}
