@@ -136,9 +136,8 @@ TEST_CASE("event fields of the wrong type or range name the event and the field"
         "s.xdf: event 2 (at 1.5 s), field 'id': not a string");
   CHECK(event_error(R"({"event":"shape","id":"large_circle","begin_s":"0","end_s":1})")
             .find("field 'begin_s'") != std::string::npos);
-  CHECK(
-      event_error(R"({"event":"shape","id":"large_circle","begin_s":0,"end_s":1e300})") ==
-      "s.xdf: event 2, field 'end_s': time: time 1e+300 s is not finite or beyond +-1e9 s");
+  CHECK(event_error(R"({"event":"shape","id":"large_circle","begin_s":0,"end_s":1e300})") ==
+        "s.xdf: event 2, field 'end_s': time: time 1e+300 s is not finite or beyond +-1e9 s");
   CHECK(event_error(R"({"event":"board","world_q_board_wxyz":[1,0,0,0],"world_p_board":"0,0,0"})") ==
         "s.xdf: event 2 (at 1.5 s), field 'world_p_board': not an array of 3 numbers (metres)");
   CHECK(event_error(R"({"event":"board","world_q_board_wxyz":[1,0,0,0],"world_p_board":[1e308,0,0]})")
@@ -208,13 +207,18 @@ TEST_CASE("spans: streaming equals batch with random gaps, small pending bounds,
   std::mt19937 rng(22);
   std::uniform_int_distribution<std::int64_t> step(1, 400);
   std::uniform_real_distribution<double> angle(-3, 3);
+  // The raw samples go to the streaming resampler as the series got them (the series
+  // normalises them; normalising twice would change the last bits).
   std::vector<OrientationSeriesd> channels(3);
-  for (auto& series : channels) {
+  std::vector<std::vector<std::pair<Nanoseconds, Quaterniond>>> raw(3);
+  for (std::size_t c = 0; c < channels.size(); ++c) {
     std::int64_t t = step(rng);
-    for (int i = 0; i < 60; ++i, t += step(rng) * (i % 13 == 0 ? 50 : 1))
-      series.push(std::chrono::milliseconds(t),
-                  Quaterniond(Eigen::AngleAxisd(angle(rng),
-                                                Eigen::Vector3d(angle(rng), 1, angle(rng)).normalized())));
+    for (int i = 0; i < 60; ++i, t += step(rng) * (i % 13 == 0 ? 50 : 1)) {
+      const Quaterniond q(
+          Eigen::AngleAxisd(angle(rng), Eigen::Vector3d(angle(rng), 1, angle(rng)).normalized()));
+      raw[c].emplace_back(std::chrono::milliseconds(t), q);
+      channels[c].push(std::chrono::milliseconds(t), q);
+    }
   }
   const FrameGrid grid(Nanoseconds(0), 7ms);
   const GapPolicy gap = GapPolicy::invalid_beyond(2s);
@@ -234,8 +238,8 @@ TEST_CASE("spans: streaming equals batch with random gaps, small pending bounds,
     const std::vector<OrientationSeriesd> one{channels[0]};
     StreamingResamplerd streaming(grid, 1, {gap, 0, 4});
     std::vector<Frame<double>> frames;
-    for (std::size_t i = 0; i < one[0].size(); ++i) {
-      streaming.push(0, one[0].times()[i], one[0].samples()[i]);
+    for (const auto& [t, q] : raw[0]) {
+      streaming.push(0, t, q);
       CHECK(streaming.pending_frames() <= 5);
       while (streaming.pull(frame)) frames.push_back(frame);
     }
@@ -247,8 +251,7 @@ TEST_CASE("spans: streaming equals batch with random gaps, small pending bounds,
     StreamingResamplerd streaming(grid, channels.size(), {gap, 0, 1 << 20});
     std::vector<Frame<double>> frames;
     for (std::size_t c = 0; c < channels.size(); ++c) {
-      for (std::size_t i = 0; i < channels[c].size(); ++i)
-        streaming.push(c, channels[c].times()[i], channels[c].samples()[i]);
+      for (const auto& [t, q] : raw[c]) streaming.push(c, t, q);
       streaming.close(c);
       while (streaming.pull(frame)) frames.push_back(frame);
     }

@@ -35,7 +35,11 @@ void run(const SyncOptions& options) {
   io::CsvReader csv(file, options.input);
   csv.expect_header({"receive_ms", "timestamp_ms"});
   ClockEstimator estimator;
-  while (csv.next_row()) estimator.add(csv.time_ms(0), csv.time_ms(1));
+  while (csv.next_row()) {
+    const Nanoseconds receive = csv.time_ms(0);  // in column order, so the first bad field is named
+    const Nanoseconds timestamp = csv.time_ms(1);
+    estimator.add(receive, timestamp);
+  }
 
   const bool skew = options.model == "skew";
   nlohmann::json out;
