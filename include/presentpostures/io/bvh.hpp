@@ -587,7 +587,7 @@ BvhMotion<Scalar> parse_bvh(std::string_view text, const std::string& source) {
       const auto [end, error] = std::from_chars(first, last, value);
       if (error != std::errc() || end != last || !std::isfinite(value) ||
           std::abs(value) > detail::max_bvh_value)
-        tokens.fail(peek, "expected a finite number within +-1e6 in " + where + ", found " +
+        tokens.fail(peek, "expected a finite number in " + where + " (within +-1e6), found " +
                               detail::BvhTokens::quoted(peek.text));
       motion.values.push_back(static_cast<Scalar>(value));
     }
