@@ -121,6 +121,9 @@ if(TARGET presentpostures::metrics)
   if(nlohmann_json_FOUND)
     presentpostures_add_test(test_replay test_replay.cpp SLOW LIBS presentpostures::metrics nlohmann_json::nlohmann_json
                              SHARDS fusion auto_calibration setting2 table1)
+    # Issue 22: validate.hpp, event fields, resampler spans, duplicates, receiver admission.
+    presentpostures_add_test(test_input_validation test_input_validation.cpp
+                             LIBS presentpostures::metrics nlohmann_json::nlohmann_json Threads::Threads)
     # Issue 20: latency, automatic calibration's checks, diagnostics (simulate and replay end to end).
     presentpostures_add_test(test_calibration_fusion test_calibration_fusion.cpp SLOW LIBS presentpostures::metrics
                              nlohmann_json::nlohmann_json)

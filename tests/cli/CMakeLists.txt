@@ -119,3 +119,13 @@ if(TARGET presentpostures_osc)
   presentpostures_add_cli_test(cli_live_bad_vmc "live|--vmc|nowhere|--watch-port|0|--kinect-port|0"
     EXPECT_RC=2 "EXPECT_STDERR=--vmc: expected IPv4ADDR:PORT, got 'nowhere'")
 endif()
+# Issue 22: hostile and careless input (tests/cli/hostile.sh; the files are tests/data/adversarial/).
+find_package(nlohmann_json 3 REQUIRED)
+add_executable(session_mutate_helper ${CMAKE_CURRENT_SOURCE_DIR}/../session_mutate_helper.cpp)
+target_link_libraries(session_mutate_helper PRIVATE presentpostures::presentpostures presentpostures_strict_warnings
+                                                    nlohmann_json::nlohmann_json)
+foreach(group files options outputs sessions)
+  add_test(NAME cli_hostile_${group}
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/hostile.sh ${cli} ${PRESENTPOSTURES_TEST_DATA_DIR} ${bundled}
+                   $<TARGET_FILE:session_mutate_helper> ${group})
+endforeach()
