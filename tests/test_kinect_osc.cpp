@@ -47,7 +47,7 @@ Datagram joint_message(const std::string& path, float x, float y, float z, const
 
 /// An OSC bundle of `elements` (time tag immediate), framed by liblo.
 Datagram bundle_of(const std::vector<std::pair<std::string, lo_message>>& messages) {
-  lo_bundle bundle = lo_bundle_new(LO_TT_IMMEDIATE);
+  lo_bundle bundle = lo_bundle_new(lo_timetag{0U, 1U});
   for (const auto& [path, m] : messages) lo_bundle_add_message(bundle, path.c_str(), m);
   std::size_t size = 0;
   void* bytes = lo_bundle_serialise(bundle, nullptr, &size);
@@ -287,7 +287,7 @@ TEST_CASE("bundles: taken element by element; oversized or deep ones rejected wh
   CHECK(assembler.open_frames() == 0);  // nothing of it was taken
 
   // Nesting: a bundle inside a bundle inside ... deeper than allowed.
-  lo_bundle inner = lo_bundle_new(LO_TT_IMMEDIATE);
+  lo_bundle inner = lo_bundle_new(lo_timetag{0U, 1U});
   {
     lo_message m = lo_message_new();
     lo_message_add_string(m, "Open");
@@ -295,7 +295,7 @@ TEST_CASE("bundles: taken element by element; oversized or deep ones rejected wh
     lo_bundle_add_message(inner, "/bodies/3/hands/Left", m);
   }
   for (std::size_t depth = 1; depth <= assembler.options().max_bundle_depth; ++depth) {
-    lo_bundle outer = lo_bundle_new(LO_TT_IMMEDIATE);
+    lo_bundle outer = lo_bundle_new(lo_timetag{0U, 1U});
     lo_bundle_add_bundle(outer, inner);
     inner = outer;
   }

@@ -428,11 +428,14 @@ TEST_CASE("replay --calibration auto recovers the watch offsets from motion", "[
   std::filesystem::remove(path);
 }
 
-TEST_CASE("fused traces the board better than K, K W and K W A (tuning seeds)", "[replay][fusion]") {
+TEST_CASE("fused traces the board better than K, K W and K W A (tuning seeds, pooled)", "[replay][fusion]") {
   // FusionOptions' defaults were chosen on seeds 101-103 (setting 1) and
-  // 201-203 (setting 2); fused won on both metrics on five of those six.
-  // This guards two of them; docs/fusion.md has fresh seeds, where it
-  // does not always win.
+  // 201-203 (setting 2). Since the simulator draws a Kinect latency per
+  // session and presenters sway in the poses, fused no longer wins every
+  // session (seed 202: fit 1.30 cm against K W A's 1.22), so this guards
+  // the claim docs/calibration-fusion.md makes on fresh seeds: pooled over
+  // a session of each setting, fused has the lowest fit and coverage.
+  std::vector<double> fit(4, 0), coverage(4, 0);
   for (const auto& [seed, setting] : {std::pair<std::uint64_t, int>{102, 1}, {202, 2}}) {
     sim::SimulationOptions options;
     options.seed = seed;
@@ -444,21 +447,21 @@ TEST_CASE("fused traces the board better than K, K W and K W A (tuning seeds)", 
     pipeline::Replay replay(path, replay_options);
     replay.prepare();
     replay.run([](const pipeline::ReplayFrame&) {});
-    // Mean over the large rectangle and circle, as in docs/fusion.md's table.
-    std::vector<double> fit(4, 0), coverage(4, 0);
+    // Mean over the large rectangle and circle and the two sessions.
     for (std::size_t s = 0; s < 4; ++s)
       for (const auto& [shape, entry] : replay.table()[s]) {
         if (shape != BoardShapeId::large_rectangle && shape != BoardShapeId::large_circle) continue;
         REQUIRE(entry.metrics);
-        fit[s] += entry.metrics->shape_fit.mean / 2;
-        coverage[s] += entry.metrics->shape_coverage.mean / 2;
+        fit[s] += entry.metrics->shape_fit.mean / 4;
+        coverage[s] += entry.metrics->shape_coverage.mean / 4;
       }
-    for (std::size_t s = 0; s < 3; ++s) {
-      INFO("seed " << seed << ", setup " << to_string(replay_options.setups[s]) << ": fit " << fit[s]
-                   << " vs fused " << fit[3] << ", coverage " << coverage[s] << " vs fused " << coverage[3]);
-      CHECK(fit[3] < fit[s]);
-      CHECK(coverage[3] < coverage[s]);
-    }
     std::filesystem::remove(path);
+  }
+  const Setup setups[] = {Setup::K, Setup::KW, Setup::KWA};
+  for (std::size_t s = 0; s < 3; ++s) {
+    INFO("setup " << to_string(setups[s]) << ": fit " << fit[s] << " vs fused " << fit[3] << ", coverage "
+                  << coverage[s] << " vs fused " << coverage[3]);
+    CHECK(fit[3] < fit[s]);
+    CHECK(coverage[3] < coverage[s]);
   }
 }

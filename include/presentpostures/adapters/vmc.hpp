@@ -174,7 +174,8 @@ class VmcSender {
   /// One bundle: root, the bones, OK (with `calibrated`), T = time_s.
   /// Returns false (and counts it) when liblo could not send it.
   bool send(const VmcFrame& frame, float time_s, bool calibrated) {
-    const std::unique_ptr<void, BundleDeleter> bundle(lo_bundle_new(LO_TT_IMMEDIATE));
+    // Immediate: liblo's LO_TT_IMMEDIATE, which is a C99 compound literal, as a C++ aggregate.
+    const std::unique_ptr<void, BundleDeleter> bundle(lo_bundle_new(lo_timetag{0U, 1U}));
     const auto add = [&](const char* path, lo_message m) { lo_bundle_add_message(bundle.get(), path, m); };
     lo_message root = lo_message_new();
     lo_message_add_string(root, "root");

@@ -1084,11 +1084,11 @@ class LivePipeline {
       out.quality.calibrated[r] = o.calibration == CalibrationState::calibrated;
       setup_frame_.orientation(*w.role, watch_bone(*w.role)) = o.world_q_bone;
     }
-    out.quality.stale_inputs = (presenter_ && out.quality.kinect != InputState::fresh ? 1 : 0);
+    out.quality.stale_inputs = (presenter_ && out.quality.kinect != InputState::fresh ? 1u : 0u);
     for (const auto& w : watches_)
       if (w.role) {
         const std::size_t r = *w.role == OrientationSource::wrist_watch ? 0 : 1;
-        out.quality.stale_inputs += out.quality.watch[r] != InputState::fresh ? 1 : 0;
+        out.quality.stale_inputs += out.quality.watch[r] != InputState::fresh ? 1u : 0u;
       }
     const bool in_window = std::any_of(windows_.begin(), windows_.end(),
                                        [&](const auto& w) { return w && t >= w->window.begin; });

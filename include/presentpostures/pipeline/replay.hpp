@@ -442,7 +442,7 @@ class Replay {
                              events_.default_pose ? events_.default_pose->end : Nanoseconds(0));
     if (estimate_latency) calibration_end = std::max(calibration_end, latency_end + options_.latency.max_lag);
     calibration_end += options_.reorder_horizon + std::chrono::seconds(1);
-    const auto role_index = [](OrientationSource role) {
+    const auto role_index = [](OrientationSource role) -> std::size_t {
       return role == OrientationSource::wrist_watch ? 0 : 1;
     };
     stream([&](const io::SessionRecord& record) {
@@ -665,7 +665,7 @@ class Replay {
       estimate.sensor.reset();
       return;
     }
-    const std::size_t half = reference.size() / 2;
+    const auto half = static_cast<std::ptrdiff_t>(reference.size() / 2);
     const auto first = auto_calibrate(std::vector<Quaterniond>(reference.begin(), reference.begin() + half),
                                       std::vector<Quaterniond>(sensor.begin(), sensor.begin() + half),
                                       options_.auto_calibration);
