@@ -7,8 +7,6 @@
 // Seeds here (41-49, setting 1 and 2) were used by no tuning; the bounds are
 // what the issue asks for (5 ms) or stated with their measured values.
 
-#include <unistd.h>
-
 #include <catch2/catch.hpp>
 #include <filesystem>
 #include <presentpostures/pipeline/replay.hpp>
@@ -16,41 +14,16 @@
 #include <string>
 #include <vector>
 
+#include "replay_test_support.hpp"
+
 using namespace presentpostures;
 
 namespace {
 
-struct Truth {
-  std::vector<Nanoseconds> time;
-  std::vector<Eigen::Vector3d> wrist;
-  Eigen::Vector3d at(Nanoseconds t) const {
-    const auto it = std::lower_bound(time.begin(), time.end(), t);
-    if (it == time.begin()) return wrist.front();
-    if (it == time.end()) return wrist.back();
-    const auto i = static_cast<std::size_t>(it - time.begin());
-    const double s =
-        static_cast<double>((t - time[i - 1]).count()) / static_cast<double>((time[i] - time[i - 1]).count());
-    return (1 - s) * wrist[i - 1] + s * wrist[i];
-  }
-};
+using test::simulate;
+using test::Truth;
 
-std::string temp_path(const std::string& name) {
-  return (std::filesystem::temp_directory_path() /
-          ("presentpostures_test_calibration_fusion_" + std::to_string(::getpid()) + "_" + name))
-      .string();
-}
-
-Truth simulate(const sim::SimulationOptions& options, const std::string& path) {
-  Truth truth;
-  sim::Simulator simulator(options);
-  io::SessionLogWriter log(path, "simulated host clock");
-  simulator.run(log, [&](Nanoseconds t, const Eigen::Vector3d& p) {
-    truth.time.push_back(t);
-    truth.wrist.push_back(p);
-  });
-  log.close();
-  return truth;
-}
+std::string temp_path(const std::string& name) { return test::temp_path("test_calibration_fusion", name); }
 
 /// Mean wrist error (m) per setup over the shape windows.
 std::vector<double> drawing_error(pipeline::Replay& replay, const Truth& truth) {

@@ -7,8 +7,6 @@
 // Bounds were measured on these seeds (see the comments); the seeds of the
 // setting-2 comparison were not used to tune the simulator.
 
-#include <unistd.h>
-
 #include <catch2/catch.hpp>
 #include <filesystem>
 #include <fstream>
@@ -19,44 +17,16 @@
 #include <string>
 #include <vector>
 
+#include "replay_test_support.hpp"
+
 using namespace presentpostures;
 
 namespace {
 
-struct Truth {
-  std::vector<Nanoseconds> time;
-  std::vector<Eigen::Vector3d> wrist;
+using test::simulate;
+using test::Truth;
 
-  /// The true wrist at t, linearly interpolated between simulated instants.
-  Eigen::Vector3d at(Nanoseconds t) const {
-    const auto it = std::lower_bound(time.begin(), time.end(), t);
-    if (it == time.begin()) return wrist.front();
-    if (it == time.end()) return wrist.back();
-    const auto i = static_cast<std::size_t>(it - time.begin());
-    const double s =
-        static_cast<double>((t - time[i - 1]).count()) / static_cast<double>((time[i] - time[i - 1]).count());
-    return (1 - s) * wrist[i - 1] + s * wrist[i];
-  }
-};
-
-/// Per process, so that test runs of two build trees never share a file.
-std::string temp_path(const std::string& name) {
-  return (std::filesystem::temp_directory_path() /
-          ("presentpostures_test_replay_" + std::to_string(::getpid()) + "_" + name))
-      .string();
-}
-
-Truth simulate(const sim::SimulationOptions& options, const std::string& path) {
-  Truth truth;
-  sim::Simulator simulator(options);
-  io::SessionLogWriter log(path, "simulated host clock");
-  simulator.run(log, [&](Nanoseconds t, const Eigen::Vector3d& p) {
-    truth.time.push_back(t);
-    truth.wrist.push_back(p);
-  });
-  log.close();
-  return truth;
-}
+std::string temp_path(const std::string& name) { return test::temp_path("test_replay", name); }
 
 struct Replayed {
   std::vector<Nanoseconds> time;
