@@ -150,6 +150,33 @@ Scalar direction_angle(const Eigen::Matrix<Scalar, 3, 1>& a, const Eigen::Matrix
   return std::atan2(a.cross(b).norm(), a.dot(b));
 }
 
+/// `estimate` refused for `why`, with `reason` (its measured value and limit).
+template <class Scalar>
+LatencyEstimate<Scalar> refuse(LatencyEstimate<Scalar> estimate, LatencyRefusal why, std::string reason) {
+  estimate.refusal = why;
+  estimate.reason = std::move(reason);
+  return estimate;
+}
+
+/// The refusals both estimators check first: too few paired instants, too
+/// little watch motion (`speed` names the speed measured, e.g. "angular").
+/// nullopt when neither applies.
+template <class Scalar>
+std::optional<LatencyEstimate<Scalar>> refuse_pairs_or_motion(const LatencyEstimate<Scalar>& estimate,
+                                                              const LatencyOptions<Scalar>& options,
+                                                              const std::string& speed) {
+  if (estimate.pairs < options.min_pairs)
+    return refuse(estimate, LatencyRefusal::too_few_pairs,
+                  "Kinect latency: " + std::to_string(estimate.pairs) + " paired instants < minimum " +
+                      std::to_string(options.min_pairs));
+  if (!(estimate.watch_rms_speed >= options.min_rms_speed))
+    return refuse(estimate, LatencyRefusal::too_little_motion,
+                  "Kinect latency: watch RMS " + speed + " speed " +
+                      std::to_string(estimate.watch_rms_speed) + " rad/s < minimum " +
+                      std::to_string(options.min_rms_speed));
+  return std::nullopt;
+}
+
 }  // namespace detail
 
 /// Estimates the Kinect's delay after the watches from one or more bones (see the file comment).
@@ -237,27 +264,16 @@ LatencyEstimate<Scalar> estimate_kinect_latency(const std::vector<LatencyPair<Sc
   estimate.correlation = scan[best];
   estimate.pairs = best_pairs;
   estimate.best_scan_lag = options.min_lag + static_cast<std::int64_t>(best) * options.scan_step;
-  const auto refuse = [&](LatencyRefusal why, const std::string& text) {
-    estimate.refusal = why;
-    estimate.reason = text;
-    return estimate;
-  };
-  if (best_pairs < options.min_pairs)
-    return refuse(LatencyRefusal::too_few_pairs, "Kinect latency: " + std::to_string(best_pairs) +
-                                                     " paired instants < minimum " +
-                                                     std::to_string(options.min_pairs));
-  if (!(estimate.watch_rms_speed >= options.min_rms_speed))
-    return refuse(LatencyRefusal::too_little_motion,
-                  "Kinect latency: watch RMS angular speed " + std::to_string(estimate.watch_rms_speed) +
-                      " rad/s < minimum " + std::to_string(options.min_rms_speed));
+  if (auto refused = detail::refuse_pairs_or_motion(estimate, options, "angular")) return *refused;
   if (!(estimate.correlation >= options.min_correlation))
-    return refuse(LatencyRefusal::weak_correlation, "Kinect latency: best correlation " +
-                                                        std::to_string(estimate.correlation) + " < minimum " +
-                                                        std::to_string(options.min_correlation));
+    return detail::refuse(estimate, LatencyRefusal::weak_correlation,
+                          "Kinect latency: best correlation " + std::to_string(estimate.correlation) +
+                              " < minimum " + std::to_string(options.min_correlation));
   if (best == 0 || best + 1 == scan.size())
-    return refuse(LatencyRefusal::at_scan_edge, "Kinect latency: the best lag " +
-                                                    std::to_string(to_milliseconds(estimate.best_scan_lag)) +
-                                                    " ms is at the edge of the scanned range");
+    return detail::refuse(estimate, LatencyRefusal::at_scan_edge,
+                          "Kinect latency: the best lag " +
+                              std::to_string(to_milliseconds(estimate.best_scan_lag)) +
+                              " ms is at the edge of the scanned range");
   // Sub-step: the vertex of the parabola through the best step and its neighbours.
   const double y0 = scan[best - 1], y1 = scan[best], y2 = scan[best + 1];
   const double curvature = y0 - 2 * y1 + y2;
@@ -381,23 +397,12 @@ LatencyEstimate<Scalar> estimate_kinect_latency(const std::vector<DirectionPair<
                              : Scalar(0);
   estimate.pairs = best_pairs;
   estimate.best_scan_lag = from + static_cast<std::int64_t>(fine_best) * options.scan_step;
-  const auto refuse = [&](LatencyRefusal why, const std::string& text) {
-    estimate.refusal = why;
-    estimate.reason = text;
-    return estimate;
-  };
-  if (best_pairs < options.min_pairs)
-    return refuse(LatencyRefusal::too_few_pairs, "Kinect latency: " + std::to_string(best_pairs) +
-                                                     " paired instants < minimum " +
-                                                     std::to_string(options.min_pairs));
-  if (!(estimate.watch_rms_speed >= options.min_rms_speed))
-    return refuse(LatencyRefusal::too_little_motion,
-                  "Kinect latency: watch RMS direction speed " + std::to_string(estimate.watch_rms_speed) +
-                      " rad/s < minimum " + std::to_string(options.min_rms_speed));
+  if (auto refused = detail::refuse_pairs_or_motion(estimate, options, "direction")) return *refused;
   if (best == 0 || best + 1 == cost.size() || fine_best == 0 || fine_best + 1 == fine.size())
-    return refuse(LatencyRefusal::at_scan_edge, "Kinect latency: the best lag " +
-                                                    std::to_string(to_milliseconds(estimate.best_scan_lag)) +
-                                                    " ms is at the edge of the scanned range");
+    return detail::refuse(estimate, LatencyRefusal::at_scan_edge,
+                          "Kinect latency: the best lag " +
+                              std::to_string(to_milliseconds(estimate.best_scan_lag)) +
+                              " ms is at the edge of the scanned range");
   const double y0 = fine[fine_best - 1], y1 = fine[fine_best], y2 = fine[fine_best + 1];
   const double curvature = y0 - 2 * y1 + y2;
   const double offset = curvature > 0 ? std::clamp(0.5 * (y0 - y2) / curvature, -0.5, 0.5) : 0.0;
