@@ -23,6 +23,8 @@ if(TARGET presentpostures::metrics)
   if(nlohmann_json_FOUND)
     presentpostures_add_benchmark(bench_replay bench_replay.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
     presentpostures_add_benchmark(bench_live bench_live.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
+    # tests/kinect_body_support.hpp: the synthetic body test_live.cpp uses too.
+    target_include_directories(bench_live PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   endif()
 endif()
 if(TARGET presentpostures_osc AND TARGET nlohmann_json::nlohmann_json)

@@ -19,6 +19,8 @@
 #include <presentpostures/pipeline/live.hpp>
 #include <vector>
 
+#include "kinect_body_support.hpp"
+
 using namespace presentpostures;
 
 namespace {
@@ -33,23 +35,11 @@ struct Input {
 
 /// A body in the rest pose with its forearm and upper arm turned by `angle`.
 kinect_v2::Body body_at(double angle) {
-  const auto skeleton = kinect_v2::skeleton<double>();
-  auto pose = skeleton.rest_pose();
+  auto pose = kinect_v2::skeleton<double>().rest_pose();
   const Quaterniond turn(Eigen::AngleAxisd(angle, Eigen::Vector3d::UnitZ()));
   for (const auto joint : {kinect_v2::JointType::ElbowRight, kinect_v2::JointType::WristRight})
     pose[kinect_v2::index(joint)] = turn * pose[kinect_v2::index(joint)];
-  const auto positions = skeleton.joint_positions(Eigen::Vector3d(0, 0, 2.5), pose);
-  kinect_v2::Body body;
-  body.tracking_id = 1;
-  for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-    auto& joint = body.joints[j];
-    joint.camera_position_m = {positions[j].x(), positions[j].y(), positions[j].z()};
-    joint.tracking_state = kinect_v2::TrackingState::Tracked;
-    joint.orientation_xyzw = kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))
-                                 ? std::array<double, 4>{0, 0, 0, 0}
-                                 : std::array<double, 4>{pose[j].x(), pose[j].y(), pose[j].z(), pose[j].w()};
-  }
-  return body;
+  return test::tracked_body(1, Eigen::Vector3d(0, 0, 2.5), pose);
 }
 
 /// 20 s: watches every 10 ms (delays 5-14 ms), the body every 1/30 s (delay 45 ms), in receive order.

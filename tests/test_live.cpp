@@ -22,6 +22,8 @@
 #include <variant>
 #include <vector>
 
+#include "kinect_body_support.hpp"
+
 using namespace presentpostures;
 using pipeline::InputState;
 using std::chrono::milliseconds;
@@ -38,20 +40,7 @@ Quaterniond watch_truth(Nanoseconds t, double rate_rad_s = 1.0) {
 
 /// A body standing in the rest pose at depth z, every joint Tracked.
 kinect_v2::Body rest_body(std::uint64_t id, double z) {
-  const auto skeleton = kinect_v2::skeleton<double>();
-  const auto rest = skeleton.rest_pose();
-  const auto positions = skeleton.joint_positions(Eigen::Vector3d(0, 0, z), rest);
-  kinect_v2::Body body;
-  body.tracking_id = id;
-  for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-    auto& joint = body.joints[j];
-    joint.camera_position_m = {positions[j].x(), positions[j].y(), positions[j].z()};
-    joint.tracking_state = kinect_v2::TrackingState::Tracked;
-    joint.orientation_xyzw = kinect_v2::is_leaf(static_cast<kinect_v2::JointType>(j))
-                                 ? std::array<double, 4>{0, 0, 0, 0}
-                                 : std::array<double, 4>{rest[j].x(), rest[j].y(), rest[j].z(), rest[j].w()};
-  }
-  return body;
+  return test::tracked_body(id, Eigen::Vector3d(0, 0, z), kinect_v2::skeleton<double>().rest_pose());
 }
 
 /// A synthetic session on a 1 ms host clock: watches at 100 Hz (constant
