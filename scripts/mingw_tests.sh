@@ -22,7 +22,7 @@ warnings=(-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wsign-conversion -Werr
 # level and detail/ (not its socket code); io/ is files, portable too; adapters/ (sockets),
 # pipeline/ and sim/ are not core.
 core_headers=$(cd "$root/include" && ls presentpostures/*.hpp presentpostures/detail/*.hpp presentpostures/io/*.hpp |
-  grep -v posix_socket)
+  grep -v 'posix_socket\|inkml')  # io/inkml.hpp needs pugixml, an optional library
 for header in $core_headers; do
   echo "#include <$header>" | $cxx -std=c++17 "${warnings[@]}" -I"$root/include" -isystem "$eigen_dir" -isystem "$out/include" \
     -x c++ -fsyntax-only - || { echo "mingw-w64: $header does not compile alone"; exit 1; }
@@ -35,7 +35,7 @@ flags=(-std=c++17 -O1 "${warnings[@]}" -D_USE_MATH_DEFINES
 export cxx out
 export flags_string="${flags[*]}"
 
-excluded='abi/|udp_|posix_socket|PRESENTPOSTURES_CLI|xdf|session_log|metrics|nlohmann|pipeline/|bvh_presenter|sys/|unistd'
+excluded='abi/|udp_|posix_socket|PRESENTPOSTURES_CLI|xdf|session_log|metrics|nlohmann|pipeline/|bvh_presenter|sys/|unistd|inkml|ws_view|kinect_osc|vmc.hpp'
 tests=()
 for source in "$root"/tests/test_*.cpp; do
   grep -q -E "$excluded" "$source" || tests+=("$(basename "$source" .cpp)")

@@ -43,6 +43,7 @@
 #include <optional>
 #include <presentpostures/error.hpp>
 #include <presentpostures/pattern.hpp>
+#include <presentpostures/quaternion.hpp>
 #include <presentpostures/time.hpp>
 #include <vector>
 
@@ -143,7 +144,7 @@ InkStroke<Scalar> smooth_stroke(const InkStroke<Scalar>& stroke, const InkOption
   }
   std::vector<std::size_t> breaks{0};
   for (const std::size_t c : detail::ink_corners(p, arc, static_cast<double>(options.corner_scale_m),
-                                                 static_cast<double>(options.corner_angle_deg) * M_PI / 180))
+                                                 to_radians(static_cast<double>(options.corner_angle_deg))))
     if (c > breaks.back()) breaks.push_back(c);
   if (breaks.back() != n - 1) breaks.push_back(n - 1);
   const double sigma = static_cast<double>(options.smoothing_sigma_m);
