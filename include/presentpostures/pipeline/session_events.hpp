@@ -208,9 +208,10 @@ inline void read_event(SessionEvents& events, const io::SessionEvent& event, con
     placement.world_p_board = fields.position_m("world_p_board");
     events.board = placement;
     events.pattern.reset();
+    const std::string pattern = fields.string("pattern", "");  // type-checked even where shapes decide
     if (fields.has("shapes") && fields.at("shapes").is_array() && !fields.at("shapes").empty())
       events.pattern = board_pattern_from_json(fields.at("shapes"), events.problems);
-    else if (fields.string("pattern", "") == "paper")
+    else if (pattern == "paper")
       events.pattern = paper_board_pattern<double>(0.001);
     else
       events.problems.push_back("board: no 'shapes' list and no \"pattern\": \"paper\": no Table I");
