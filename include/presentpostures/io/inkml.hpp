@@ -4,11 +4,11 @@
 /// W3C Recommendation 20 September 2011, https://www.w3.org/TR/InkML/),
 /// written with pugixml (Debian libpugixml-dev; link pugixml::pugixml).
 ///
-/// The document: <ink xmlns="http://www.w3.org/2003/InkML"> with one
-/// <context> in <definitions> whose <traceFormat> has three regular
+/// The document: `<ink xmlns="http://www.w3.org/2003/InkML">` with one
+/// `<context>` in `<definitions>` whose `<traceFormat>` has three regular
 /// channels, X and Y (decimal, units "m": board coordinates, ink.hpp's board
 /// frame, +y up) and T (decimal, units "ms": the session's common time,
-/// exact to the nanosecond); then one <trace contextRef="#board"> per stroke,
+/// exact to the nanosecond); then one `<trace contextRef="#board">` per stroke,
 /// its points "x y t" separated by commas. Coordinates are printed with
 /// enough digits (%.9g, well below a micrometre) to read them back.
 
@@ -23,7 +23,7 @@
 namespace presentpostures::io {
 
 /// Writes the strokes as an InkML document. `source` names what they were
-/// traced from (an <annotation type="source">); empty: none.
+/// traced from (an `<annotation type="source">`); empty: none.
 template <class Scalar>
 void write_inkml(std::ostream& out, const std::vector<InkStroke<Scalar>>& strokes,
                  const std::string& source = "") {

@@ -113,7 +113,7 @@ inline double check_duration_s(double seconds, const InputPosition& where, std::
 }
 
 /// Text for a message: at most 80 bytes of `text`, control and non-ASCII
-/// bytes as \xNN, so an error line stays one short line.
+/// bytes as `\xNN`, so an error line stays one short line.
 inline std::string printable_excerpt(std::string_view text) {
   std::string out;
   const std::size_t shown = text.size() > 80 ? 80 : text.size();
