@@ -185,7 +185,10 @@ try {
   });
   await page.evaluate(() => viewer.setTime(viewer.timeMs(0)));
   const before = await count();
-  await page.evaluate(() => viewer.setTime(viewer.timeMs(viewer.frameCount() - 1)));
+  // Half a second before the end: the Kinect's frames, moved earlier by its estimated latency,
+  // end before the watches' last frames, so the very last frame has no tracked joint.
+  await page.evaluate(() => viewer.setTime(viewer.timeMs(Math.max(0, viewer.frameCount() - 1 -
+      Math.ceil(500 / JSON.parse(document.getElementById('viewer-data').textContent).frame_ms)))));
   const after = await count();
   await page.screenshot({path: path.join(work, 'viewer.png')});
   console.log('pixels before the ink:', JSON.stringify(before), 'at the end:', JSON.stringify(after));
