@@ -11,7 +11,9 @@
 #include <unistd.h>
 #include <xdf.h>
 
+#include <array>
 #include <catch2/catch.hpp>
+#include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -73,7 +75,11 @@ Session synthetic_session(std::uint32_t seed) {
         for (std::size_t j = 0; j < 25; ++j) {
           auto& joint = b.joints[j];
           joint.position_m = {u(rng), u(rng), 1.5 + u(rng)};
-          joint.orientation_wxyz = {u(rng), u(rng), u(rng), u(rng)};
+          // Unit, as the SDK sends them: the reader refuses a norm more than 0.1 from 1.
+          std::array<double, 4> q{u(rng), u(rng), u(rng), u(rng)};
+          const double norm = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+          for (auto& c : q) c /= norm;
+          joint.orientation_wxyz = q;
           joint.tracking_state = static_cast<std::uint8_t>((static_cast<std::size_t>(i) + j) % 3);
         }
         s.bodies.push_back(b);
