@@ -11,8 +11,6 @@
 namespace presentpostures::cli {
 namespace {
 
-double round_to(double value, double step) { return std::round(value / step) * step; }
-
 nlohmann::json mm(const Eigen::Vector3d& p) {
   return {std::lround(p.x() * 1000), std::lround(p.y() * 1000), std::lround(p.z() * 1000)};
 }
@@ -45,17 +43,7 @@ LiveView::LiveView(std::vector<std::string> setups, const Skeleton<double>& skel
         {"world_q_board_wxyz", {q.w(), q.x(), q.y(), q.z()}},
         {"world_p_board", {board->world_p_board.x(), board->world_p_board.y(), board->world_p_board.z()}}};
     if (pattern) {
-      nlohmann::json outlines = nlohmann::json::array();
-      for (const auto& shape : pattern->shapes) {
-        nlohmann::json xy = nlohmann::json::array();
-        const std::size_t step = std::max<std::size_t>(1, shape.board_points.size() / 200);
-        for (std::size_t i = 0; i < shape.board_points.size(); i += step) {
-          xy.push_back(round_to(shape.board_points[i].x(), 1e-4));
-          xy.push_back(round_to(shape.board_points[i].y(), 1e-4));
-        }
-        outlines.push_back(xy);
-      }
-      data["board"]["pattern"] = outlines;
+      data["board"]["pattern"] = pattern_outlines(*pattern);
     }
     ink_.emplace(*board, options_.ink);
   }

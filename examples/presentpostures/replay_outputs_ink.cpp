@@ -50,8 +50,6 @@ void push_mm(std::vector<std::uint8_t>& bytes, double metres) {
   bytes.push_back(static_cast<std::uint8_t>(u >> 8));
 }
 
-double round_to(double value, double step) { return std::round(value / step) * step; }
-
 nlohmann::json table_json(const pipeline::Replay& replay, const std::vector<Setup>& setups) {
   nlohmann::json rows = nlohmann::json::array();
   for (std::size_t s = 0; s < setups.size() && s < replay.table().size(); ++s)
@@ -264,17 +262,7 @@ nlohmann::json ReplayExtras::finish(const pipeline::Replay& replay) {
                       {events.board->world_p_board.x(), events.board->world_p_board.y(),
                        events.board->world_p_board.z()}}};
     if (events.pattern) {
-      nlohmann::json outlines = nlohmann::json::array();
-      for (const auto& shape : events.pattern->shapes) {
-        nlohmann::json xy = nlohmann::json::array();
-        const std::size_t step = std::max<std::size_t>(1, shape.board_points.size() / 200);
-        for (std::size_t i = 0; i < shape.board_points.size(); i += step) {
-          xy.push_back(round_to(shape.board_points[i].x(), 1e-4));
-          xy.push_back(round_to(shape.board_points[i].y(), 1e-4));
-        }
-        outlines.push_back(xy);
-      }
-      data["board"]["pattern"] = outlines;
+      data["board"]["pattern"] = pattern_outlines(*events.pattern);
     }
   }
   nlohmann::json ink_strokes = nlohmann::json::array();
