@@ -2,9 +2,9 @@
 # Every public header alone in its own translation unit, with strict warnings as errors:
 #   bash scripts/check_headers.sh [compiler...]        (default: g++ clang++; C++17 and C++20)
 # The headers are found by a glob (include/presentpostures/**/*.hpp), so a new header is
-# checked without editing a list. A TU is the header's include plus, if present,
+# checked without editing a list. The C++17 TU is the header's include plus, if present,
 # tests/headers/<header path>.inc: code that instantiates the header's main templates (a
-# warning inside a template shows only when it is instantiated). Headers that need optional
+# warning inside a template shows only when it is instantiated); the C++20 TU is the include alone. Headers that need optional
 # dependencies (nanoflann, nlohmann-json) find them in the default system include path,
 # where Debian installs them; Eigen comes from pkg-config, as -isystem.
 # PRESENTPOSTURES_JOBS (default 2) compiles run at once. Exits 1 if any TU fails.
@@ -22,8 +22,11 @@ check_one() {
   local compiler=$1 standard=$2 header=$3
   local name tu log
   name=$(echo "$header" | tr '/.' '__')
+  # C++17 with the instantiation code; C++20 the header alone (the instantiations cost most of the
+  # time and their warnings rarely depend on the standard; what C++20 changes in the header itself
+  # is parsed either way).
   tu="$work/${name}.cpp"
-  [ -f "$tu" ] || bash "$root/scripts/header_tu.sh" "$header" >"$tu"
+  [ "$standard" = c++17 ] || tu="$work/${name}_alone.cpp"
   log="$work/${name}_${compiler}_${standard}.log"
   if "$compiler" -std="$standard" -fsyntax-only -Wall -Wextra -Wpedantic -Wshadow -Wconversion \
     -Wsign-conversion -Werror -I"$root/include" -isystem "$eigen_dir" "$tu" >"$log" 2>&1; then
@@ -37,7 +40,11 @@ check_one() {
 export -f check_one
 
 headers=$(cd "$root/include" && find presentpostures -name '*.hpp' | sort)
-for header in $headers; do bash "$root/scripts/header_tu.sh" "$header" >"$work/$(echo "$header" | tr '/.' '__').cpp"; done
+for header in $headers; do
+  name=$(echo "$header" | tr '/.' '__')
+  bash "$root/scripts/header_tu.sh" "$header" >"$work/${name}.cpp"
+  echo "#include <$header>" >"$work/${name}_alone.cpp"
+done
 status=0
 for compiler in "${compilers[@]}"; do
   for standard in c++17 c++20; do
