@@ -47,7 +47,8 @@ target_link_libraries(presentpostures_cli PRIVATE presentpostures::presentpostur
                                                   presentpostures::metrics)
 if(TARGET presentpostures_osc)
   # KinectV2-OSC in, VMC out: the send-kinect and live commands (liblo).
-  target_sources(presentpostures_cli PRIVATE presentpostures/cmd_live.cpp presentpostures/cmd_send_kinect.cpp)
+  target_sources(presentpostures_cli PRIVATE presentpostures/cmd_live.cpp presentpostures/live_ink.cpp
+                                            presentpostures/cmd_send_kinect.cpp)
   target_link_libraries(presentpostures_cli PRIVATE presentpostures_osc)
   target_compile_definitions(presentpostures_cli PRIVATE PRESENTPOSTURES_HAVE_OSC)
 endif()
@@ -66,13 +67,6 @@ include(${CMAKE_CURRENT_SOURCE_DIR}/library_examples.cmake)
 find_path(PRESENTPOSTURES_WEBSOCKETPP_INCLUDE websocketpp/server.hpp)
 find_package(Boost 1.66 QUIET)
 if(PRESENTPOSTURES_WEBSOCKETPP_INCLUDE AND Boost_FOUND)
-  # A synthetic presenter streamed by the live view, for the browser test tests/viewer/viewer_live.mjs.
-  add_executable(viewer_live_server ${PROJECT_SOURCE_DIR}/tests/viewer/viewer_live_server.cpp
-                                    presentpostures/live_view.cpp presentpostures/viewer_page.cpp)
-  target_include_directories(viewer_live_server PRIVATE presentpostures ${CMAKE_CURRENT_BINARY_DIR}/generated)
-  target_compile_definitions(viewer_live_server PRIVATE PRESENTPOSTURES_THREE_JS="${PRESENTPOSTURES_THREE_JS}")
-  target_link_libraries(viewer_live_server PRIVATE presentpostures::presentpostures presentpostures_strict_warnings
-                                                   nlohmann_json::nlohmann_json Threads::Threads Boost::headers)
   if(TARGET presentpostures_osc)
     target_sources(presentpostures_cli PRIVATE presentpostures/live_view.cpp)
     target_link_libraries(presentpostures_cli PRIVATE Boost::headers)

@@ -85,6 +85,12 @@ if(TARGET presentpostures_cli AND TARGET presentpostures_osc AND PRESENTPOSTURES
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/live_loopback.sh $<TARGET_FILE:presentpostures_cli>
                    ${PRESENTPOSTURES_OSCDUMP} ${PROJECT_SOURCE_DIR}/examples/data/session_setting2.xdf)
   set_tests_properties(cli_live_loopback PROPERTIES TIMEOUT 600)
+  # send + send-kinect of a simulated session -> live --board --ink: the ink files mid-run and at the
+  # end, parsed by python3's xml.etree, against `replay --ink` of the recording (cli/live_ink.sh).
+  find_program(PRESENTPOSTURES_PYTHON3 python3)
+  add_test(NAME cli_live_ink COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/live_ink.sh
+                                     $<TARGET_FILE:presentpostures_cli> ${PRESENTPOSTURES_PYTHON3})
+  set_tests_properties(cli_live_ink PROPERTIES TIMEOUT 600)
 endif()
 if(TARGET presentpostures_cli)
   # `presentpostures resample` and `sync` on good and malformed inputs (exit codes, formats).
@@ -193,12 +199,14 @@ if(PRESENTPOSTURES_BUILD_EXAMPLES)
     add_test(NAME viewer_replay COMMAND sh -c "echo 'viewer_replay: node not found' >&2; exit 1")
   endif()
   set_tests_properties(viewer_replay PROPERTIES TIMEOUT 900)
-  # The live view: frames and strokes over WebSocket into the page (tests/viewer/viewer_live.mjs).
-  if(PRESENTPOSTURES_NODE AND PRESENTPOSTURES_WEBSOCKETPP_INCLUDE AND Boost_FOUND)
+  # The live view: send + send-kinect into `live --view-port --ink`, the page in headless Chromium
+  # following the stream (tests/viewer/viewer_live.mjs).
+  if(PRESENTPOSTURES_NODE AND PRESENTPOSTURES_WEBSOCKETPP_INCLUDE AND Boost_FOUND AND TARGET presentpostures_osc)
     add_test(NAME viewer_live COMMAND ${PRESENTPOSTURES_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/viewer/viewer_live.mjs
-                                      $<TARGET_FILE:viewer_live_server> ${CMAKE_CURRENT_BINARY_DIR}/viewer_live)
+                                      $<TARGET_FILE:presentpostures_cli> ${CMAKE_CURRENT_BINARY_DIR}/viewer_live)
   else()
-    add_test(NAME viewer_live COMMAND sh -c "echo 'viewer_live: node, websocketpp or Boost not found' >&2; exit 1")
+    add_test(NAME viewer_live
+             COMMAND sh -c "echo 'viewer_live: node, websocketpp, Boost or liblo not found' >&2; exit 1")
   endif()
   set_tests_properties(viewer_live PROPERTIES TIMEOUT 600)
 endif()

@@ -2,6 +2,7 @@
 //                      [--setup fused|K|KW|KWA] [--frame-ms 10] [--max-latency-ms 100] [--duration-s D]
 //                      [--out DIR] [--bind ADDR] [--wrist-watch SENSOR] [--arm-watch SENSOR]
 //                      [--dominant right|left] [--countdown-s 3] [--pose-s 2] [--no-calibration]
+//                      [--board SESSION.xdf] [--ink] [--pen-offset-m 0.06] [--view-port PORT]
 //
 // Live capture (docs/live-io.md): watch packets (the smartwatch UDP format,
 // adapters/udp_receiver.hpp) and Kinect v2 bodies (KinectV2-OSC,
@@ -13,6 +14,12 @@
 // packet, every Kinect body as assembled, and the session's events (the
 // frame period, bone assignment, calibration windows and results, receiver
 // statistics), so `presentpostures replay S.xdf` replays the session.
+//
+// --board takes the board placement (and pattern) from a session log's
+// board event; it goes into the pipeline and the recording. With it, the
+// live ink (ink.hpp's InkRecognizer on the --setup's wrist point, as
+// `replay --ink`) goes to DIR/ink.inkml and DIR/ink.svg (--ink, rewritten
+// as each stroke completes, live_ink.hpp) and to the viewer (--view-port).
 //
 // Calibration is guided on stderr: once the presenter and a watch with a
 // role are in, the alignment pose and then the default pose are each
@@ -37,6 +44,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -44,13 +53,16 @@
 #include <presentpostures/adapters/udp_receiver.hpp>
 #include <presentpostures/adapters/udp_sender.hpp>
 #include <presentpostures/adapters/vmc.hpp>
+#include <presentpostures/ink.hpp>
 #include <presentpostures/io/csv.hpp>
 #include <presentpostures/io/session_log.hpp>
 #include <presentpostures/pipeline/live.hpp>
 #include <string>
+#include <variant>
 #include <vector>
 
 #include "commands.hpp"
+#include "live_ink.hpp"
 #include "live_udp.hpp"
 #ifdef PRESENTPOSTURES_HAVE_LIVE_VIEW
 #include "live_view.hpp"
@@ -76,6 +88,9 @@ struct LiveCommandOptions {
   double pose_s = 2;
   bool no_calibration = false;
   int view_port = -1;  ///< --view-port: serve the viewer (docs/viewer.md); -1: off
+  std::string board;   ///< --board: a session log whose board event places the board
+  bool ink = false;    ///< --ink: DIR/ink.inkml, DIR/ink.svg (needs --out and --board)
+  double pen_offset_m = InkOptionsd{}.pen_offset_m;
 };
 
 const InputPosition command_line{"command line", std::nullopt, std::nullopt, std::nullopt};
@@ -155,7 +170,48 @@ class VmcSink : public FrameSink {
   std::uint64_t no_pose_ = 0;
 };
 
-/// DIR/trace_<setup>.csv per setup: t_ms,x,y,z (the wrist; nan without a trace point).
+/// The live ink: ink.hpp's streaming InkRecognizer (the segmentation `replay --ink`
+/// runs in batch) on one setup's wrist point; each stroke, as it completes,
+/// goes to every listener (the ink files, the viewer).
+class InkSink : public FrameSink {
+ public:
+  InkSink(const BoardPlacement<double>& board, std::size_t setup, const InkOptionsd& options)
+      : ink_(board, options), setup_(setup) {}
+  void on_frame(const pipeline::LiveFrame& frame, const pipeline::LivePipeline&, Nanoseconds) override {
+    deliver(ink_.push(frame.time, frame.setups[setup_].wrist.position));
+  }
+  std::string status() override { return "ink: " + std::to_string(strokes_) + " strokes"; }
+  void close() override { deliver(ink_.finish()); }
+  std::vector<std::function<void(const InkStroked&)>> listeners;
+
+ private:
+  void deliver(const std::vector<InkStroked>& strokes) {
+    for (const auto& stroke : strokes) {
+      for (const auto& listener : listeners) listener(stroke);
+      ++strokes_;
+    }
+  }
+  InkRecognizer<double> ink_;
+  std::size_t setup_;
+  std::uint64_t strokes_ = 0;
+};
+
+/// The board event of a session log (the last one), as JSON text.
+std::string board_event_of(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError({path, std::nullopt, std::nullopt, std::nullopt}, "cannot open file");
+  io::SessionLogReader reader(in, path);
+  std::string board;
+  while (const auto record = reader.next())
+    if (const auto* event = std::get_if<io::SessionEvent>(&record->data)) {
+      const auto json = nlohmann::json::parse(event->json, nullptr, false);
+      if (json.is_object() && json.value("event", "") == "board") board = event->json;
+    }
+  if (board.empty())
+    throw InputError({path, std::nullopt, std::nullopt, std::nullopt}, "--board: no board event");
+  return board;
+}
+
 #ifdef PRESENTPOSTURES_HAVE_LIVE_VIEW
 /// --view-port: the viewer page over HTTP, frames and ink strokes over WebSocket (live_view.hpp).
 class ViewSink : public FrameSink {
@@ -186,7 +242,7 @@ class ViewSink : public FrameSink {
     return "viewer: " + std::to_string(view_.clients()) + " clients, " + std::to_string(view_.frames_sent()) +
            " frames, " + std::to_string(view_.strokes_sent()) + " strokes sent";
   }
-  void close() override { view_.finish(); }
+  LiveView& view() { return view_; }
 
  private:
   static std::vector<std::string> names(const std::vector<Setup>& setups) {
@@ -198,6 +254,7 @@ class ViewSink : public FrameSink {
 };
 #endif
 
+/// DIR/trace_<setup>.csv per setup: t_ms,x,y,z (the wrist; nan without a trace point).
 class TraceSink : public FrameSink {
  public:
   TraceSink(const std::string& directory, const std::vector<Setup>& setups) {
@@ -352,6 +409,11 @@ void run(const LiveCommandOptions& options) {
     throw InputError(command_line, "--max-latency-ms: 0 to 10000");
   if (!(options.countdown_s >= 0 && options.pose_s > 0))
     throw InputError(command_line, "--countdown-s >= 0, --pose-s > 0");
+  if (options.ink && (options.out.empty() || options.board.empty()))
+    throw InputError(command_line, "--ink needs --out DIR and --board SESSION.xdf (the board placement)");
+  if (!(options.pen_offset_m >= 0 && options.pen_offset_m <= 0.5))
+    throw InputError(command_line, "--pen-offset-m: 0 to 0.5");
+  const std::string board_event = options.board.empty() ? std::string() : board_event_of(options.board);
   std::optional<adapters::UdpEndpoint> vmc_to;
   if (!options.vmc.empty()) {
     vmc_to = adapters::parse_udp_endpoint(options.vmc);
@@ -375,12 +437,17 @@ void run(const LiveCommandOptions& options) {
   live_options.frame = from_ms(options.frame_ms);
   live_options.max_latency = from_ms(options.max_latency_ms);
   pipeline::LivePipeline live(live_options);
+  const Nanoseconds start = presentpostures::detail::steady_now();
+  if (!board_event.empty()) {  // before set_dominant: an event sets the pipeline's dominant side
+    live.push_event(io::SessionEvent{start, board_event}, options.board);
+    for (const auto& problem : live.events().problems)
+      std::fprintf(stderr, "presentpostures: %s\n", problem.c_str());
+  }
   const auto& setups = live_options.setups;
   const std::size_t chosen_index =
       static_cast<std::size_t>(std::find(setups.begin(), setups.end(), chosen) - setups.begin());
   live.set_dominant(options.dominant == "left" ? kinect_v2::Side::left : kinect_v2::Side::right);
 
-  const Nanoseconds start = presentpostures::detail::steady_now();
   std::optional<io::SessionLogWriter> log;
   const auto write_event = [&](Nanoseconds t, const nlohmann::json& event) {
     if (log) log->write_event(t, event.dump());
@@ -393,19 +460,41 @@ void run(const LiveCommandOptions& options) {
                         {"kinect_receiver", kinect.describe()},
                         {"receive_clock", adapters::to_string(watches.clock())}});
     write_event(start, {{"event", "session"}, {"frame_ms", options.frame_ms}});
+    if (!board_event.empty()) log->write_event(start, board_event);
   }
 
   std::vector<std::unique_ptr<FrameSink>> sinks;
   if (vmc_to) sinks.push_back(std::make_unique<VmcSink>(*vmc_to, chosen_index));
   if (!options.out.empty()) sinks.push_back(std::make_unique<TraceSink>(options.out, setups));
+  std::unique_ptr<InkSink> ink;
+  if (live.events().board) {
+    InkOptionsd ink_options;
+    ink_options.pen_offset_m = options.pen_offset_m;
+    ink = std::make_unique<InkSink>(*live.events().board, chosen_index, ink_options);
+  }
+  std::shared_ptr<LiveInkFiles> ink_files;
+  if (options.ink) {
+    std::vector<std::vector<Eigen::Vector2d>> pattern;
+    if (live.events().pattern)
+      for (const auto& shape : live.events().pattern->shapes) pattern.push_back(shape.board_points);
+    ink_files = std::make_shared<LiveInkFiles>(options.out, options.setup, pattern);
+    ink->listeners.push_back([ink_files](const InkStroked& stroke) { ink_files->add(stroke); });
+    std::fprintf(stderr, "presentpostures: ink to %s/ink.inkml and ink.svg as each stroke completes\n",
+                 options.out.c_str());
+  }
 #ifdef PRESENTPOSTURES_HAVE_LIVE_VIEW
   if (options.view_port >= 0) {
     LiveViewOptions view;
     view.port = static_cast<std::uint16_t>(options.view_port);
     view.any_interface = options.bind == "0.0.0.0";
-    sinks.push_back(std::make_unique<ViewSink>(view, live, setups, chosen_index));
+    auto sink = std::make_unique<ViewSink>(view, live, setups, chosen_index);
+    if (ink)
+      ink->listeners.push_back([&view = sink->view()](const InkStroked& stroke) { view.stroke(stroke); });
+    sinks.push_back(std::move(sink));
   }
 #endif
+  if (ink && ink->listeners.empty()) ink.reset();  // nobody to hand the strokes to
+  if (ink) sinks.push_back(std::move(ink));
 
   // Roles: given, or by order of appearance.
   std::vector<std::string> role_of(2);
@@ -475,6 +564,7 @@ void run(const LiveCommandOptions& options) {
       log->write_watch(source_text(packet.sensor.source_ipv4), wire.sensor_id, sample);
     }
   };
+  std::map<std::uint64_t, std::array<std::array<double, 3>, kinect_v2::joint_count>> last_position;
   const auto on_body = [&](const adapters::OscBodyFrame& osc) {
     kinect_v2::Body body = osc.body;
     // Joints that did not arrive: not finite, so the pipeline takes them as not tracked.
@@ -489,13 +579,19 @@ void run(const LiveCommandOptions& options) {
       sample.receive_time = osc.receive_time;
       sample.relative_time_ticks = osc.receive_time.count() / 100;  // no sensor time: the receive time
       sample.tracking_id = body.tracking_id;
+      // A joint that did not arrive is NaN here; the log takes finite positions only (io/validate.hpp):
+      // it gets the joint's last received position (zero before any), NotTracked.
+      auto& last = last_position[body.tracking_id];
       for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-        sample.joints[j].position_m = body.joints[j].camera_position_m;
+        const bool received = (osc.joints_received >> j) & 1u;
+        if (received) last[j] = body.joints[j].camera_position_m;
+        sample.joints[j].position_m = last[j];
         // Derived from the positions (the format has none); zero where there is none.
         const auto& q = body.joints[j].orientation_xyzw;
         sample.joints[j].orientation_wxyz =
             q ? std::array<double, 4>{(*q)[3], (*q)[0], (*q)[1], (*q)[2]} : std::array<double, 4>{0, 0, 0, 0};
-        sample.joints[j].tracking_state = static_cast<std::uint8_t>(body.joints[j].tracking_state);
+        sample.joints[j].tracking_state =
+            received ? static_cast<std::uint8_t>(body.joints[j].tracking_state) : std::uint8_t{0};
       }
       log->write_kinect(sample);
     }
@@ -612,6 +708,14 @@ void register_live(CLI::App& app) {
   command->add_option("--pose-s", options->pose_s, "how long each calibration pose is held")
       ->capture_default_str();
   command->add_flag("--no-calibration", options->no_calibration, "skip the guided calibration poses");
+  command->add_option(
+      "--board", options->board,
+      "take the board placement and pattern from this session log's board event (for the ink)");
+  command->add_flag("--ink", options->ink,
+                    "the --setup's digital ink: DIR/ink.inkml (W3C InkML), DIR/ink.svg, rewritten as each "
+                    "stroke completes (needs --out, --board; docs/ink.md)");
+  command->add_option("--pen-offset-m", options->pen_offset_m, "the live ink's pen offset from the wrist")
+      ->capture_default_str();
 #ifdef PRESENTPOSTURES_HAVE_LIVE_VIEW
   command
       ->add_option(

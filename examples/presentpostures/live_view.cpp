@@ -45,7 +45,6 @@ LiveView::LiveView(std::vector<std::string> setups, const Skeleton<double>& skel
     if (pattern) {
       data["board"]["pattern"] = pattern_outlines(*pattern);
     }
-    ink_.emplace(*board, options_.ink);
   }
   data["ink"] = {{"setup", ink_setup_ < setups_.size() ? setups_[ink_setup_] : ""},
                  {"strokes", nlohmann::json::array()}};
@@ -64,7 +63,6 @@ std::size_t LiveView::clients() const { return server_->clients(); }
 void LiveView::frame(Nanoseconds time, const std::vector<std::optional<std::vector<Eigen::Vector3d>>>& joints,
                      const std::vector<std::optional<Eigen::Vector3d>>& trace,
                      const std::array<kinect_v2::TrackingState, kinect_v2::joint_count>& states) {
-  if (ink_ && ink_setup_ < trace.size()) send_strokes(ink_->push(time, trace[ink_setup_]));
   const Nanoseconds period(static_cast<std::int64_t>(std::llround(1e9 / options_.fps)));
   // Half a frame of slack so that a 10 ms grid gives every third frame, not every fourth.
   if (last_sent_ && time - *last_sent_ < period - Nanoseconds(period.count() / 6)) return;
@@ -96,21 +94,15 @@ void LiveView::frame(Nanoseconds time, const std::vector<std::optional<std::vect
   ++frames_sent_;
 }
 
-void LiveView::finish() {
-  if (ink_) send_strokes(ink_->finish());
-}
-
-void LiveView::send_strokes(const std::vector<InkStroked>& strokes) {
-  for (const auto& stroke : strokes) {
-    nlohmann::json t = nlohmann::json::array(), xy = nlohmann::json::array();
-    for (const auto& p : stroke.points) {
-      t.push_back(round_to(to_milliseconds(p.time), 0.001));
-      xy.push_back(round_to(p.board.x(), 1e-4));
-      xy.push_back(round_to(p.board.y(), 1e-4));
-    }
-    server_->broadcast(nlohmann::json({{"type", "stroke"}, {"stroke", {{"t_ms", t}, {"xy_m", xy}}}}).dump());
-    ++strokes_sent_;
+void LiveView::stroke(const InkStroked& stroke) {
+  nlohmann::json t = nlohmann::json::array(), xy = nlohmann::json::array();
+  for (const auto& p : stroke.points) {
+    t.push_back(round_to(to_milliseconds(p.time), 0.001));
+    xy.push_back(round_to(p.board.x(), 1e-4));
+    xy.push_back(round_to(p.board.y(), 1e-4));
   }
+  server_->broadcast(nlohmann::json({{"type", "stroke"}, {"stroke", {{"t_ms", t}, {"xy_m", xy}}}}).dump());
+  ++strokes_sent_;
 }
 
 }  // namespace presentpostures::cli

@@ -3,9 +3,8 @@
 // `live --view-port PORT`: serves the viewer page (viewer_page.hpp) and
 // streams frames and ink strokes to it over WebSocket
 // (adapters/ws_view.hpp; docs/viewer.md "Live"). Frames are sent at about
-// 30 fps; the ink comes from a streaming InkRecognizer on one setup's trace
-// point with the default pen offset (a live session cannot estimate it
-// before writing starts), strokes sent as they complete.
+// 30 fps; strokes as the live ink (cmd_live.cpp's InkSink: ink.hpp's
+// InkRecognizer on one setup's trace point) completes them.
 
 #include <Eigen/Core>
 #include <array>
@@ -28,7 +27,6 @@ struct LiveViewOptions {
   std::uint16_t port = 0;      ///< 0: the kernel picks one (see LiveView::port())
   bool any_interface = false;  ///< false: 127.0.0.1 only
   double fps = 30;             ///< frames sent per second of session time, at most
-  InkOptionsd ink;
 };
 
 class LiveView {
@@ -45,18 +43,16 @@ class LiveView {
   void frame(Nanoseconds time, const std::vector<std::optional<std::vector<Eigen::Vector3d>>>& joints,
              const std::vector<std::optional<Eigen::Vector3d>>& trace,
              const std::array<kinect_v2::TrackingState, kinect_v2::joint_count>& states);
-  /// End of the session: the last stroke.
-  void finish();
+  /// A completed ink stroke (board coordinates).
+  void stroke(const InkStroked& stroke);
   std::uint64_t frames_sent() const { return frames_sent_; }
   std::uint64_t strokes_sent() const { return strokes_sent_; }
   std::size_t clients() const;
 
  private:
-  void send_strokes(const std::vector<InkStroked>& strokes);
   std::vector<std::string> setups_;
   std::size_t ink_setup_;
   LiveViewOptions options_;
-  std::optional<InkRecognizer<double>> ink_;
   std::unique_ptr<adapters::WsViewServer> server_;
   std::optional<Nanoseconds> last_sent_;
   std::uint64_t frames_sent_ = 0, strokes_sent_ = 0;
