@@ -223,17 +223,19 @@ class ViewSink : public FrameSink {
     std::fprintf(stderr, "presentpostures: viewer at http://%s:%u/\n",
                  options.any_interface ? "HOST" : "127.0.0.1", static_cast<unsigned>(view_.port()));
   }
-  void on_frame(const pipeline::LiveFrame& frame, const pipeline::LivePipeline&, Nanoseconds) override {
+  void on_frame(const pipeline::LiveFrame& frame, const pipeline::LivePipeline& live, Nanoseconds) override {
     std::vector<std::optional<std::vector<Eigen::Vector3d>>> joints;
     std::vector<std::optional<Eigen::Vector3d>> trace;
     for (const pipeline::SetupOutput& out : frame.setups) {
-      std::optional<std::vector<Eigen::Vector3d>> positions(std::in_place);
-      for (const auto& p : out.joint_position)
-        if (p)
-          positions->push_back(*p);
-        else
-          positions.reset();
-      joints.push_back(positions && positions->size() == kinect_v2::joint_count ? positions : std::nullopt);
+      // As VmcSink: a joint the frame has no position for is the pose's forward kinematics.
+      std::optional<std::vector<Eigen::Vector3d>> positions;
+      if (out.body) {
+        const auto fk = live.skeleton().joint_positions(out.body->root_position, out.body->world_q_bone);
+        positions.emplace();
+        for (std::size_t j = 0; j < kinect_v2::joint_count; ++j)
+          positions->push_back(out.joint_position[j].value_or(fk[j]));
+      }
+      joints.push_back(std::move(positions));
       trace.push_back(out.wrist.position);
     }
     view_.frame(frame.time, joints, trace, frame.joint_state);

@@ -120,9 +120,12 @@ try {
   result = await page.evaluate(() => ({received: viewer.received, strokes: viewer.strokeCount(),
     latencies: viewer.latencies.slice().sort((a, b) => a - b)}));
   await page.screenshot({path: path.join(work, 'viewer_live.png')});
+} catch (e) {
+  problems.push(String(e));
 } finally {
   await browser.close();
 }
+if (!result) fail(problems.join('\n') + '\n--- live stderr (end):\n' + live.stderrText.slice(-3000));
 if (liveCode !== 0) problems.push(`live exited with ${liveCode}`);
 const stderr = live.stderrText;
 const sent = [...stderr.matchAll(/viewer: \d+ clients, (\d+) frames, (\d+) strokes sent/g)].pop();
