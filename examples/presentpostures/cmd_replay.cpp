@@ -19,7 +19,7 @@
 // plane (the truth's best-fit plane if the session has no board).
 //
 // DIR/viewer.html: the replay in 3-D in a browser, offline (docs/viewer.md);
-// --ink [--ink-setup S]: DIR/ink.inkml and DIR/ink.svg (docs/ink.md).
+// --ink [--ink-setup S] [--pen-offset-m M]: DIR/ink.inkml and DIR/ink.svg (docs/ink.md).
 //
 // traces.svg is bounded whatever the session's length: with a pattern it
 // draws each shape's first five windows; from a truth, at most
@@ -749,6 +749,10 @@ void register_replay(CLI::App& app) {
       ->add_option("--ink-setup", options->extras.ink_setup,
                    "the setup --ink uses (default: fused, else the first)")
       ->check(CLI::IsMember({"K", "KW", "KWA", "fused"}));
+  command
+      ->add_option("--pen-offset-m", options->extras.pen_offset_m,
+                   "--ink's pen offset from the wrist (default: estimated per setup from the session)")
+      ->check(CLI::Range(0.0, 0.5));
   command->callback([options] { run(*options); });
 }
 

@@ -70,7 +70,7 @@ nlohmann::json table_json(const pipeline::Replay& replay, const std::vector<Setu
 /// One setup's ink and how it compares with the session's drawing windows and pattern.
 nlohmann::json ink_measures(const pipeline::Replay& replay, const std::vector<Nanoseconds>& times,
                             const std::vector<std::optional<Eigen::Vector3d>>& points,
-                            std::vector<InkStroked>& strokes) {
+                            double given_pen_offset_m, std::vector<InkStroked>& strokes) {
   const auto& events = replay.events();
   nlohmann::json ink = nlohmann::json::object();
   if (!events.board) {
@@ -79,7 +79,9 @@ nlohmann::json ink_measures(const pipeline::Replay& replay, const std::vector<Na
     return ink;
   }
   InkOptionsd options;
-  const auto offset = estimate_pen_offset(times, points, *events.board);
+  const bool given = given_pen_offset_m >= 0;
+  const auto offset =
+      given ? std::optional<double>(given_pen_offset_m) : estimate_pen_offset(times, points, *events.board);
   if (offset)
     options.pen_offset_m = *offset;
   else
@@ -89,7 +91,7 @@ nlohmann::json ink_measures(const pipeline::Replay& replay, const std::vector<Na
   InkStatistics statistics;
   strokes = recognize_ink(times, points, *events.board, options, &statistics);
   ink["pen_offset_m"] = options.pen_offset_m;
-  ink["pen_offset"] = offset ? "estimated" : "default";
+  ink["pen_offset"] = given ? "given" : offset ? "estimated" : "default";
   ink["strokes"] = strokes.size();
   ink["statistics"] = {{"points", statistics.points},
                        {"missing", statistics.missing},
@@ -205,7 +207,8 @@ nlohmann::json ReplayExtras::finish(const pipeline::Replay& replay) {
     nlohmann::json by_setup = nlohmann::json::object();
     for (std::size_t s = 0; s < st.setups.size(); ++s) {
       std::vector<InkStroked> setup_strokes;
-      by_setup[to_string(st.setups[s])] = ink_measures(replay, st.times, st.ink_points[s], setup_strokes);
+      by_setup[to_string(st.setups[s])] =
+          ink_measures(replay, st.times, st.ink_points[s], st.options.pen_offset_m, setup_strokes);
       if (s == st.ink_setup) strokes = std::move(setup_strokes);
     }
     nlohmann::json ink = by_setup[to_string(st.setups[st.ink_setup])];

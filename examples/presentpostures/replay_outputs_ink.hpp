@@ -18,7 +18,8 @@ namespace presentpostures::cli {
 
 struct ReplayExtrasOptions {
   bool ink = false;
-  std::string ink_setup;  ///< empty: fused if replayed, else the first setup
+  std::string ink_setup;     ///< empty: fused if replayed, else the first setup
+  double pen_offset_m = -1;  ///< --pen-offset-m; negative: estimated per setup (estimate_pen_offset)
   bool viewer = true;
   std::string out;
 };

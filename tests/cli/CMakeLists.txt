@@ -118,6 +118,11 @@ if(TARGET presentpostures_osc)
     EXPECT_RC=2 "EXPECT_STDERR=--setup: expected K, KW, KWA or fused, got 'KWAX'")
   presentpostures_add_cli_test(cli_live_bad_vmc "live|--vmc|nowhere|--watch-port|0|--kinect-port|0"
     EXPECT_RC=2 "EXPECT_STDERR=--vmc: expected IPv4ADDR:PORT, got 'nowhere'")
+  presentpostures_add_cli_test(cli_live_ink_no_board
+    "live|--ink|--out|${CMAKE_CURRENT_BINARY_DIR}/live_ink_bad|--watch-port|0|--kinect-port|0"
+    EXPECT_RC=2 "EXPECT_STDERR=--ink needs --out DIR and --board SESSION.xdf")
+  presentpostures_add_cli_test(cli_live_board_not_xdf "live|--board|${data}/trace_2d.csv|--watch-port|0|--kinect-port|0"
+    EXPECT_RC=2 "EXPECT_STDERR=trace_2d.csv \\(byte 0\\): not an XDF file")
 endif()
 # Issue 22: hostile and careless input (tests/cli/hostile.sh; the files are tests/data/adversarial/).
 find_package(nlohmann_json 3 REQUIRED)

@@ -7,10 +7,10 @@
 #   rename, never written in place), InkML traces with the channels X Y T, times rising, and
 #   the stroke count never falls. Checks: the files exist from the start, strokes appear in them
 #   while the senders still run, at the end their stroke count is live's own ("ink: N strokes"),
-#   and `replay --ink` of the recording finds the same count within a tolerance: replay.hpp is
-#   not the online pipeline (its trace differs from live's by ~1 cm, docs/live-io.md) and
-#   estimates the pen offset from the whole session, where live takes --pen-offset-m; measured:
-#   equal counts (docs/ink.md); bound: |live - replay| <= 2 + 10 % of replay's.
+#   and `replay --ink --pen-offset-m 0.06` (live's offset) of the recording finds the same count
+#   within a tolerance: replay.hpp is not the online pipeline (its trace differs from live's by
+#   ~1 cm, docs/live-io.md), so a stroke end near a threshold can fall differently; bound:
+#   |live - replay| <= 2 + 10 % of replay's (measured: docs/ink.md "Live").
 #   live_ink.sh CLI PYTHON3
 set -euo pipefail
 cli=$1
@@ -31,7 +31,7 @@ fail() {
 "$cli" simulate --seed 21 --setting 1 --duration-s 30 -o "$work/session.xdf" --truth "$work/truth.csv" \
   >"$work/simulate.out" 2>"$work/simulate.err" || fail "simulate failed"
 
-"$cli" live --bind 127.0.0.1 --watch-port 0 --kinect-port 0 --board "$work/session.xdf" --ink \
+"$cli" live --bind 127.0.0.1 --watch-port 0 --kinect-port 0 --board "$work/session.xdf" --ink --pen-offset-m 0.06 \
   --record "$work/live.xdf" --out "$work/live" --countdown-s 1 --pose-s 1 2>"$work/live.err" &
 live_pid=$!
 pids+=("$live_pid")
@@ -131,12 +131,16 @@ final=$(awk 'NF == 2 && $1 != "reads" { n = $2 } END { print n + 0 }' "$work/rea
 [ "$live_count" -ge 2 ] || fail "only $live_count live strokes"
 [ "$mid" -le "$live_count" ] || fail "more strokes mid-run ($mid) than at the end"
 
-"$cli" replay "$work/live.xdf" --ink --ink-setup fused --out "$work/replay" >"$work/replay.out" 2>"$work/replay.err" ||
+"$cli" replay "$work/live.xdf" --ink --ink-setup fused --pen-offset-m 0.06 --out "$work/replay" >"$work/replay.out" 2>"$work/replay.err" ||
   fail "replay --ink of the live recording failed"
 replay_count=$(count_traces "$work/replay/ink.inkml")
+offset=$("$python" -c '
+import json, sys
+ink = json.load(open(sys.argv[1]))["ink"]
+print("pen offset %.3f m (%s)" % (ink["pen_offset_m"], ink["pen_offset"]))' "$work/replay/report.json")
 diff=$((live_count > replay_count ? live_count - replay_count : replay_count - live_count))
 echo "live ink: $mid strokes in the files while the senders ran, $live_count at the end" \
   "($(sed -n 's/^reads //p' "$work/reader.txt") whole reads of both files);" \
-  "replay --ink of the recording: $replay_count strokes; $(grep '^ink (setup' "$work/replay.out" || true)"
+  "replay --ink of the recording: $replay_count strokes, $offset"
 [ $((10 * diff)) -le $((20 + replay_count)) ] || fail "live $live_count strokes, replay $replay_count"
 echo "PASS"
