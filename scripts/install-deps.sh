@@ -19,6 +19,7 @@ packages=(
   liblo-dev              # OSC (KinectV2-OSC in, VMC out): adapters/kinect_osc.hpp, adapters/vmc.hpp; optional
   liblo-tools            # oscdump, the independent OSC decoder the VMC tests read
   libpugixml-dev         # InkML output of replay --ink (io/inkml.hpp)
+  python3                # cli_live_ink reads the live InkML with an independent parser (xml.etree)
   chromium               # the viewer's browser tests (puppeteer-core drives it; node and npm: scripts/install-viewer.sh)
   libwebsocketpp-dev libboost-dev  # the live viewer's HTTP + WebSocket server (adapters/ws_view.hpp)
 )
