@@ -39,11 +39,13 @@ watch_port= kinect_port=
 for _ in $(seq 600); do
   watch_port=$(sed -n 's/.*udp receiver on 127\.0\.0\.1:\([0-9][0-9]*\).*/\1/p' "$work/live.err")
   kinect_port=$(sed -n 's/.*KinectV2-OSC receiver on 127\.0\.0\.1:\([0-9][0-9]*\).*/\1/p' "$work/live.err")
-  [ -n "$watch_port" ] && [ -n "$kinect_port" ] && break
+  # The files are written (no strokes yet) before live announces them.
+  [ -n "$watch_port" ] && [ -n "$kinect_port" ] && grep -q "^presentpostures: ink to " "$work/live.err" && break
   kill -0 "$live_pid" 2>/dev/null || fail "live exited early"
   sleep 0.1
 done
 [ -n "$watch_port" ] && [ -n "$kinect_port" ] || fail "live did not report its ports"
+grep -q "^presentpostures: ink to $work/live/ink.inkml" "$work/live.err" || fail "live did not announce the ink"
 [ -f "$work/live/ink.inkml" ] && [ -f "$work/live/ink.svg" ] || fail "no ink files before the first stroke"
 
 # The reader: parses both files every 20 ms until $work/stop exists; one line per change of the
@@ -123,7 +125,6 @@ wait "$live_pid" || fail "live exited with $?"
 touch "$work/stop"
 wait "$reader_pid" || fail "the reader: $(tail -3 "$work/reader.txt")"
 
-grep -q "^presentpostures: ink to $work/live/ink.inkml" "$work/live.err" || fail "live did not announce the ink"
 live_count=$(sed -n 's/^  ink: \([0-9][0-9]*\) strokes$/\1/p' "$work/live.err" | tail -1)
 [ -n "$live_count" ] || fail "live printed no ink count"
 final=$(awk 'NF == 2 && $1 != "reads" { n = $2 } END { print n + 0 }' "$work/reader.txt")
