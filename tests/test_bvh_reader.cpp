@@ -296,3 +296,34 @@ TEST_CASE("bvh reader: byte soup and deep nesting fail cleanly") {
   for (int k = 0; k < 20000; ++k) deep += "JOINT j" + std::to_string(k) + " { OFFSET 0 0 0 CHANNELS 0\n";
   CHECK(error_line(deep) > 0);
 }
+
+TEMPLATE_TEST_CASE("bvh writer: shortest round-trip numbers, root positions read back bit for bit", "",
+                   double, float) {
+  using Vector3 = Eigen::Matrix<TestType, 3, 1>;
+  std::mt19937_64 rng(20261221);
+  std::uniform_real_distribution<double> position(-5, 5), exponent(-30, 30);
+  const auto skeleton = kinect_v2::skeleton<TestType>();
+  std::vector<io::BvhPose<TestType>> poses;
+  // Enough frames for several of the writer's 1 MiB chunks.
+  for (int f = 0; f < 4000; ++f) {
+    io::BvhPose<TestType> pose;
+    pose.root_position =
+        Vector3(static_cast<TestType>(position(rng)), static_cast<TestType>(std::pow(10.0, exponent(rng))),
+                TestType(f % 7 - 3) / 10);
+    for (std::size_t b = 0; b < skeleton.size(); ++b)
+      pose.world_q_bone.push_back(random_unit(rng).cast<TestType>());
+    poses.push_back(pose);
+  }
+  std::ostringstream out;
+  io::write_bvh(out, skeleton, poses, Nanoseconds(10'000'000));
+  REQUIRE(out.str().size() > 2 * io::ChunkedWriter::default_chunk_bytes);
+  CHECK(out.str().find("Frame Time: 0.01\n") != std::string::npos);
+  const auto motion = io::parse_bvh<TestType>(out.str(), "shortest");
+  REQUIRE(motion.frame_count == poses.size());
+  for (std::size_t f = 0; f < poses.size(); ++f)
+    for (std::size_t i = 0; i < 3; ++i)
+      REQUIRE(motion.value(f, i) == poses[f].root_position(static_cast<Eigen::Index>(i)));
+  // Shortest form: 0.1 is written as "0.1", never "0.100000001" (float) or "0.10000000000000001" (double).
+  CHECK(out.str().find(" 0.1 ") != std::string::npos);
+  CHECK(out.str().find("0.1000000") == std::string::npos);
+}

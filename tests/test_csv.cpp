@@ -1,7 +1,12 @@
 #include <catch2/catch.hpp>
-#include <presentpostures/io/csv.hpp>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
 #include <limits>
+#include <presentpostures/io/csv.hpp>
+#include <random>
 #include <sstream>
+#include <string>
 
 using namespace presentpostures;
 
@@ -22,7 +27,8 @@ TEST_CASE("decimal milliseconds parse exactly into nanoseconds", "[csv]") {
   // 0.1 ms has no exact double; the integer path has no rounding at all.
   REQUIRE(io::parse_decimal_ms("3600000.1", t));
   CHECK(t.count() == 3600000100000);
-  for (const char* bad : {"", "-", ".", "1e3", "nan", "1.2.3", "12ms", "9223372036854.775808", "99999999999999999"})
+  for (const char* bad :
+       {"", "-", ".", "1e3", "nan", "1.2.3", "12ms", "9223372036854.775808", "99999999999999999"})
     CHECK_FALSE(io::parse_decimal_ms(bad, t));
   REQUIRE(io::parse_decimal_ms("9223372036854.775807", t));
   CHECK(t.count() == 9223372036854775807);
@@ -54,7 +60,8 @@ TEST_CASE("CSV header and column-count problems", "[csv]") {
 
   std::istringstream wrong("a,b\n");
   io::CsvReader wrong_csv(wrong, "wrong.csv");
-  CHECK_THROWS_WITH(wrong_csv.expect_header({"t_ms", "w"}), "wrong.csv:1: expected header 't_ms,w', got 'a,b'");
+  CHECK_THROWS_WITH(wrong_csv.expect_header({"t_ms", "w"}),
+                    "wrong.csv:1: expected header 't_ms,w', got 'a,b'");
 
   std::istringstream short_row("a,b\n1\n");
   io::CsvReader short_csv(short_row, "short.csv");
@@ -78,10 +85,95 @@ TEST_CASE("decimal milliseconds format exactly and round-trip", "[csv]") {
   CHECK(io::format_decimal_ms(Nanoseconds(0)) == "0.000000");
   CHECK(io::format_decimal_ms(Nanoseconds(-12000500)) == "-12.000500");
   CHECK(io::format_decimal_ms(Nanoseconds(1)) == "0.000001");
-  CHECK(io::format_decimal_ms(Nanoseconds(std::numeric_limits<std::int64_t>::min())) == "-9223372036854.775808");
-  for (const std::int64_t ns : {std::int64_t{123456789012345}, std::int64_t{-7}, std::numeric_limits<std::int64_t>::max()}) {
+  CHECK(io::format_decimal_ms(Nanoseconds(std::numeric_limits<std::int64_t>::min())) ==
+        "-9223372036854.775808");
+  for (const std::int64_t ns :
+       {std::int64_t{123456789012345}, std::int64_t{-7}, std::numeric_limits<std::int64_t>::max()}) {
     Nanoseconds back{};
     REQUIRE(io::parse_decimal_ms(io::format_decimal_ms(Nanoseconds(ns)), back));
     CHECK(back.count() == ns);
   }
+}
+
+TEST_CASE("CsvWriter rows read back exactly through CsvReader", "[csv]") {
+  std::mt19937_64 rng(20261221);
+  std::uniform_int_distribution<std::uint64_t> bits;
+  std::uniform_int_distribution<std::int64_t> ns(std::numeric_limits<std::int64_t>::min(),
+                                                 std::numeric_limits<std::int64_t>::max());
+  std::vector<double> values = {0.1,  -0.0, 1e-300,       5e-324, std::numeric_limits<double>::max(),
+                                -1.5, 1e22, 123456789.125};
+  while (values.size() < 20000) {
+    // Random bit patterns: every exponent, subnormals; NaN and infinities handled below.
+    const std::uint64_t b = bits(rng);
+    double v = 0;
+    std::memcpy(&v, &b, sizeof v);
+    if (std::isfinite(v)) values.push_back(v);
+  }
+  std::vector<Nanoseconds> times;
+  for (std::size_t i = 0; i < values.size(); ++i) times.emplace_back(ns(rng));
+  std::ostringstream out;
+  {
+    io::CsvWriter csv(out);
+    csv.field("t_ms").field("v").field("f").end_row();
+    for (std::size_t i = 0; i < values.size(); ++i)
+      csv.milliseconds(times[i]).number(values[i]).number(static_cast<float>(values[i])).end_row();
+    csv.field("0.000000").field("nan").number(std::numeric_limits<double>::infinity()).end_row();
+  }  // the destructor writes the rest
+  std::istringstream in(out.str());
+  io::CsvReader csv(in, "w.csv");
+  csv.expect_header({"t_ms", "v", "f"});
+  for (std::size_t i = 0; i < values.size(); ++i) {
+    REQUIRE(csv.next_row());
+    REQUIRE(csv.milliseconds(0) == times[i]);
+    REQUIRE(csv.number(1) == values[i]);
+    REQUIRE(static_cast<float>(csv.number(2)) == static_cast<float>(values[i]));
+  }
+  REQUIRE(csv.next_row());
+  CHECK(std::isnan(csv.number(1)));
+  CHECK(csv.number(2) == std::numeric_limits<double>::infinity());
+  CHECK_FALSE(csv.next_row());
+  // Shortest form, as a human would write it.
+  std::ostringstream small;
+  io::CsvWriter(small).number(0.1).number(-0.0).number(1e-5).number(2.5f).end_row();
+  CHECK(small.str() == "0.1,-0,1e-05,2.5\n");
+}
+
+TEST_CASE("append_fixed prints as printf %.*f", "[csv]") {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> mantissa(-1, 1);
+  std::uniform_int_distribution<int> exponent(-8, 12), decimals(0, 6);
+  for (int i = 0; i < 20000; ++i) {
+    const double v = i == 0 ? 0.125 : i == 1 ? -0.005 : mantissa(rng) * std::pow(10.0, exponent(rng));
+    const int d = decimals(rng);
+    char expected[400];
+    std::snprintf(expected, sizeof expected, "%.*f", d, v);
+    std::string text;
+    io::append_fixed(text, v, d);
+    REQUIRE(text == expected);
+  }
+}
+
+TEST_CASE("ChunkedWriter writes in order, in chunks, and the rest on flush", "[csv]") {
+  // A stream buffer that counts the write calls reaching it.
+  struct CountingBuffer : std::stringbuf {
+    int writes = 0;
+    std::streamsize xsputn(const char* s, std::streamsize n) override {
+      ++writes;
+      return std::stringbuf::xsputn(s, n);
+    }
+  } buffer;
+  std::ostream out(&buffer);
+  io::ChunkedWriter writer(out, 100);
+  std::string expected;
+  for (int i = 0; i < 1000; ++i) {
+    io::append_integer(writer.text(), i);
+    writer.text() += ' ';
+    writer.write_if_full();
+    expected += std::to_string(i) + ' ';
+  }
+  CHECK(buffer.writes > 0);
+  CHECK(buffer.writes <= static_cast<int>(expected.size() / 100));
+  CHECK(buffer.str().size() < expected.size());
+  writer.flush();
+  CHECK(buffer.str() == expected);
 }

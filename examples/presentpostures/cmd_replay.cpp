@@ -214,7 +214,8 @@ nlohmann::json truth_check(const pipeline::Replay& replay) {
 /// normal): a bias common to the trace that no sensor of the session
 /// observes, so every setup anchored at these joints keeps it.
 nlohmann::json kinect_bias_check(const pipeline::Replay& replay) {
-  const auto& truth = replay.events().simulation_truth->value("kinect_joint_bias_m", nlohmann::json::object());
+  const auto& truth =
+      replay.events().simulation_truth->value("kinect_joint_bias_m", nlohmann::json::object());
   const auto side = replay.events().dominant;
   nlohmann::json out = nlohmann::json::object();
   for (const auto joint : {kinect_v2::shoulder(side), kinect_v2::elbow(side), kinect_v2::wrist(side)}) {
@@ -313,11 +314,13 @@ void run(const ReplayCommandOptions& options) {
   const auto frame_count = static_cast<std::size_t>(replay.frame_count());
 
   std::vector<std::unique_ptr<std::ofstream>> trace_files, bvh_files;
+  std::vector<std::unique_ptr<io::CsvWriter>> traces;
   std::vector<std::unique_ptr<io::BvhWriter<double>>> bvh;
   for (const Setup setup : setups) {
     const std::string name = to_string(setup);
     trace_files.push_back(std::make_unique<std::ofstream>(options.out + "/trace_" + name + ".csv"));
-    *trace_files.back() << "t_ms,x,y,z\n";
+    traces.push_back(std::make_unique<io::CsvWriter>(*trace_files.back()));
+    traces.back()->field("t_ms").field("x").field("y").field("z").end_row();
     bvh_files.push_back(std::make_unique<std::ofstream>(options.out + "/motion_" + name + ".bvh"));
     bvh.push_back(std::make_unique<io::BvhWriter<double>>(*bvh_files.back(), replay.skeleton(), frame_count,
                                                           replay.frame()));
@@ -355,10 +358,8 @@ void run(const ReplayCommandOptions& options) {
   std::vector<std::size_t> figure_points(setups.size(), 0);
   const bool progress = isatty(STDERR_FILENO) != 0;
   std::vector<kinect_v2::BodyPose<double>> rest(setups.size());
-  char line[160];
   std::size_t done = 0;
   replay.run([&](const pipeline::ReplayFrame& frame) {
-    const std::string t = io::format_decimal_ms(frame.time);
     bool drawing = false;
     for (const auto& w : figure_windows)
       if (frame.time >= w.begin && frame.time < w.end) drawing = true;
@@ -371,11 +372,12 @@ void run(const ReplayCommandOptions& options) {
                        truth_plane->board_from_world(*true_wrist));
     for (std::size_t s = 0; s < setups.size(); ++s) {
       const auto& p = frame.trace[s].position;
+      traces[s]->milliseconds(frame.time);
       if (p)
-        std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g\n", p->x(), p->y(), p->z());
+        traces[s]->number(p->x()).number(p->y()).number(p->z());
       else
-        std::snprintf(line, sizeof line, ",nan,nan,nan\n");
-      *trace_files[s] << t << line;
+        traces[s]->field("nan").field("nan").field("nan");
+      traces[s]->end_row();
       if (frame.body[s]) {
         rest[s] = *frame.body[s];
       } else if (rest[s].world_q_bone.empty()) {
@@ -409,6 +411,7 @@ void run(const ReplayCommandOptions& options) {
   if (progress) std::fprintf(stderr, "\n");
   for (std::size_t s = 0; s < setups.size(); ++s) {
     bvh[s]->finish();
+    traces[s]->flush();
     trace_files[s]->close();
     bvh_files[s]->close();
     if (!*trace_files[s] || !*bvh_files[s])

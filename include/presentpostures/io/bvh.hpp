@@ -36,7 +36,6 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
-#include <cstdio>
 #include <fstream>
 #include <istream>
 #include <iterator>
@@ -44,6 +43,7 @@
 #include <optional>
 #include <ostream>
 #include <presentpostures/error.hpp>
+#include <presentpostures/io/text_output.hpp>
 #include <presentpostures/quaternion.hpp>
 #include <presentpostures/skeleton.hpp>
 #include <presentpostures/time.hpp>
@@ -79,9 +79,11 @@ Quaternion<Scalar> from_zyx_angles(const Eigen::Matrix<Scalar, 3, 1>& zyx) {
 }
 
 /// Writes a BVH file frame by frame (streaming: memory does not grow with
-/// the number of frames). The frame count goes into the header, so it is
-/// given up front; finish() checks it. The writer borrows the stream and the
-/// skeleton, which must outlive it.
+/// the number of frames; rows go to the stream in chunks of about 1 MiB).
+/// Numbers are written in their shortest round-trip form for Scalar, so
+/// read_bvh gives back the written values exactly. The frame count goes into
+/// the header, so it is given up front; finish() checks it. The writer
+/// borrows the stream and the skeleton, which must outlive it.
 template <class Scalar>
 class BvhWriter {
  public:
@@ -91,7 +93,7 @@ class BvhWriter {
   /// root bone; frame_time > 0.
   BvhWriter(std::ostream& out, const Skeleton<Scalar>& skeleton, std::size_t frame_count,
             Nanoseconds frame_time)
-      : out_(out), skeleton_(skeleton), frame_count_(frame_count) {
+      : out_(out), rows_(out), skeleton_(skeleton), frame_count_(frame_count) {
     PRESENTPOSTURES_ASSERT(frame_time.count() > 0, "BvhWriter: frame_time must be positive");
     std::size_t roots = 0;
     for (std::size_t b = 0; b < skeleton.size(); ++b)
@@ -117,11 +119,10 @@ class BvhWriter {
     global_.resize(skeleton_.size());
     for (std::size_t b = 0; b < skeleton_.size(); ++b)
       global_[b] = world_q_bone[b].normalized() * skeleton_.bone(b).world_q_bone_rest.conjugate();
-    line_.clear();
     for (std::size_t i = 0; i < 3; ++i) append(root_position(static_cast<Eigen::Index>(i)));
     write_rotations(root_);
-    line_.back() = '\n';
-    out_ << line_;
+    rows_.text().back() = '\n';
+    rows_.write_if_full();
     ++written_;
   }
 
@@ -130,19 +131,20 @@ class BvhWriter {
   /// Precondition: every announced frame was written. Flushes.
   void finish() {
     PRESENTPOSTURES_ASSERT(written_ == frame_count_, "BvhWriter::finish: fewer frames than announced");
-    out_.flush();
+    rows_.flush();
   }
 
  private:
-  static std::string number(double value) {
-    char buffer[32];
-    std::snprintf(buffer, sizeof buffer, "%.9g", value);
-    return buffer;
+  template <class Number>
+  static std::string number(Number value) {
+    std::string text;
+    append_shortest(text, value);
+    return text;
   }
 
   void append(Scalar value) {
-    line_ += number(static_cast<double>(value));
-    line_ += ' ';
+    append_shortest(rows_.text(), value);
+    rows_.text() += ' ';
   }
 
   Vector3 rest_vector(std::size_t b) const {
@@ -150,8 +152,8 @@ class BvhWriter {
   }
 
   void write_offset(const Vector3& offset, const std::string& indent) {
-    out_ << indent << "OFFSET " << number(static_cast<double>(offset.x())) << ' '
-         << number(static_cast<double>(offset.y())) << ' ' << number(static_cast<double>(offset.z())) << '\n';
+    out_ << indent << "OFFSET " << number(offset.x()) << ' ' << number(offset.y()) << ' '
+         << number(offset.z()) << '\n';
   }
 
   void write_joint(std::size_t b, std::size_t depth) {
@@ -186,6 +188,7 @@ class BvhWriter {
   }
 
   std::ostream& out_;
+  ChunkedWriter rows_;  // the MOTION rows
   const Skeleton<Scalar>& skeleton_;
   std::size_t frame_count_;
   std::size_t root_ = 0;
@@ -193,7 +196,6 @@ class BvhWriter {
   std::vector<std::vector<std::size_t>> children_;
   std::vector<Quaternion<Scalar>> global_;
   std::vector<Vector3> previous_;
-  std::string line_;
 };
 
 /// One pose for write_bvh.

@@ -2,10 +2,11 @@
 
 /// A small strict CSV reader for the command-line formats: comma separated,
 /// one header line, no quoting (none of our formats needs it). Every problem
-/// throws InputError naming the source, line and column (1-based).
+/// throws InputError naming the source, line and column (1-based). CsvWriter
+/// writes the same dialect, fast (io/text_output.hpp).
 ///
-/// Not thread-safe; one reader per stream. The reader borrows the stream,
-/// which must outlive it.
+/// Not thread-safe; one reader or writer per stream. Both borrow the stream,
+/// which must outlive them.
 
 #include <algorithm>
 #include <charconv>
@@ -13,7 +14,9 @@
 #include <cstdint>
 #include <istream>
 #include <limits>
+#include <ostream>
 #include <presentpostures/error.hpp>
+#include <presentpostures/io/text_output.hpp>
 #include <presentpostures/time.hpp>
 #include <string>
 #include <string_view>
@@ -90,16 +93,77 @@ inline bool parse_decimal_ms(std::string_view text, Nanoseconds& value) {
   return true;
 }
 
-/// Formats integer nanoseconds as exact decimal milliseconds with six
+/// Appends integer nanoseconds as exact decimal milliseconds with six
 /// decimals ("-12.000500"): the inverse of parse_decimal_ms, no rounding.
-inline std::string format_decimal_ms(Nanoseconds t) {
+inline void append_decimal_ms(std::string& text, Nanoseconds t) {
   const std::int64_t ns = t.count();
   // Work in unsigned so that the most negative value has a magnitude.
-  const std::uint64_t magnitude = ns < 0 ? 0 - static_cast<std::uint64_t>(ns) : static_cast<std::uint64_t>(ns);
-  std::string fraction = std::to_string(magnitude % 1000000);
-  fraction.insert(0, 6 - fraction.size(), '0');
-  return (ns < 0 ? "-" : "") + std::to_string(magnitude / 1000000) + "." + fraction;
+  const std::uint64_t magnitude =
+      ns < 0 ? 0 - static_cast<std::uint64_t>(ns) : static_cast<std::uint64_t>(ns);
+  if (ns < 0) text += '-';
+  append_integer(text, magnitude / 1000000);
+  char fraction[7] = {'.', '0', '0', '0', '0', '0', '0'};
+  std::uint64_t rest = magnitude % 1000000;
+  for (int i = 6; i > 0; --i, rest /= 10) fraction[i] = static_cast<char>('0' + rest % 10);
+  text.append(fraction, sizeof fraction);
 }
+
+/// append_decimal_ms as a string.
+inline std::string format_decimal_ms(Nanoseconds t) {
+  std::string text;
+  append_decimal_ms(text, t);
+  return text;
+}
+
+/// Writes rows in the reader's dialect (comma separated, no quoting) through
+/// a ChunkedWriter: numbers in their shortest round-trip form, times as
+/// exact decimal milliseconds. Fields go into the current row; end_row()
+/// ends it. flush() (or the destructor) writes what is buffered.
+class CsvWriter {
+ public:
+  explicit CsvWriter(std::ostream& out) : out_(out) {}
+
+  /// A text field. Precondition: no comma, CR or LF (the dialect has no quoting).
+  CsvWriter& field(std::string_view text) {
+    PRESENTPOSTURES_ASSERT(text.find_first_of(",\r\n") == std::string_view::npos,
+                           "CsvWriter::field: no commas or line breaks in a field");
+    separate();
+    out_.text() += text;
+    return *this;
+  }
+
+  /// A number, shortest round trip ("0.1", "nan"); parse_double reads it back exactly.
+  template <class Scalar>
+  CsvWriter& number(Scalar value) {
+    separate();
+    append_shortest(out_.text(), value);
+    return *this;
+  }
+
+  /// A time as exact decimal milliseconds (append_decimal_ms).
+  CsvWriter& milliseconds(Nanoseconds t) {
+    separate();
+    append_decimal_ms(out_.text(), t);
+    return *this;
+  }
+
+  void end_row() {
+    out_.text() += '\n';
+    row_started_ = false;
+    out_.write_if_full();
+  }
+
+  void flush() { out_.flush(); }
+
+ private:
+  void separate() {
+    if (row_started_) out_.text() += ',';
+    row_started_ = true;
+  }
+
+  ChunkedWriter out_;
+  bool row_started_ = false;
+};
 
 /// Reads a header line and then rows of fields.
 class CsvReader {
@@ -120,8 +184,9 @@ class CsvReader {
     if (header_ != expected) {
       std::string wanted;
       for (const auto& name : expected) wanted += (wanted.empty() ? "" : ",") + name;
-      throw InputError({source_, line_, std::nullopt, std::nullopt},
-                       "expected header '" + wanted + "', got '" + std::string(detail::trim(line_text_)) + "'");
+      throw InputError(
+          {source_, line_, std::nullopt, std::nullopt},
+          "expected header '" + wanted + "', got '" + std::string(detail::trim(line_text_)) + "'");
     }
   }
 
@@ -138,9 +203,9 @@ class CsvReader {
     while (next_line()) {
       if (detail::trim(line_text_).empty()) continue;
       if (!header_.empty() && fields_.size() != header_.size())
-        throw InputError({source_, line_, std::nullopt, std::nullopt},
-                         "expected " + std::to_string(header_.size()) + " columns, got " +
-                             std::to_string(fields_.size()));
+        throw InputError(
+            {source_, line_, std::nullopt, std::nullopt},
+            "expected " + std::to_string(header_.size()) + " columns, got " + std::to_string(fields_.size()));
       return true;
     }
     return false;

@@ -8,10 +8,10 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <limits>
 #include <optional>
 #include <ostream>
+#include <presentpostures/io/text_output.hpp>
 #include <string>
 #include <vector>
 
@@ -58,56 +58,63 @@ inline void write_svg_figure(std::ostream& out, const std::vector<std::vector<Ei
   const double width = options.panel_width_px * static_cast<double>(std::max<std::size_t>(1, panels.size()));
   const double height = panel_height + title_height;
 
-  char buffer[128];
+  // The document is built in memory and written at once (io/text_output.hpp).
+  std::string text;
   const auto point = [&](const Eigen::Vector2d& p, double x_offset) {
-    std::snprintf(buffer, sizeof buffer, "%.2f,%.2f ", x_offset + (p.x() - low.x()) * scale,
-                  title_height + (high.y() - p.y()) * scale);
-    return std::string(buffer);
+    append_fixed(text, x_offset + (p.x() - low.x()) * scale, 2);
+    text += ',';
+    append_fixed(text, title_height + (high.y() - p.y()) * scale, 2);
+    text += ' ';
   };
   const auto polyline = [&](const std::vector<Eigen::Vector2d>& line, double x_offset,
                             const std::string& colour, double stroke, bool closed) {
     if (line.size() < 2) return;
-    out << "<" << (closed ? "polygon" : "polyline") << " fill=\"none\" stroke=\"" << colour
-        << "\" stroke-width=\"" << stroke << "\" points=\"";
+    text += closed ? "<polygon" : "<polyline";
+    text += " fill=\"none\" stroke=\"" + colour + "\" stroke-width=\"";
+    append_shortest(text, stroke);
+    text += "\" points=\"";
     for (const auto& p : line)
-      if (p.allFinite()) out << point(p, x_offset);
-    out << "\"/>\n";
+      if (p.allFinite()) point(p, x_offset);
+    text += "\"/>\n";
   };
 
-  std::snprintf(buffer, sizeof buffer, "%.0f", width);
-  out << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
-      << "<svg xmlns=\"http://www.w3.org/2000/svg\" version=\"1.1\" width=\"" << buffer;
-  std::snprintf(buffer, sizeof buffer, "%.0f", height);
-  out << "\" height=\"" << buffer << "\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n";
+  text +=
+      "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<svg xmlns=\"http://www.w3.org/2000/svg\" version=\"1.1\" "
+      "width=\"";
+  append_fixed(text, width, 0);
+  text += "\" height=\"";
+  append_fixed(text, height, 0);
+  text += "\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n";
   for (std::size_t i = 0; i < panels.size(); ++i) {
     const double x_offset = options.panel_width_px * static_cast<double>(i);
-    std::snprintf(buffer, sizeof buffer, "%.2f", x_offset + options.panel_width_px / 2);
-    std::string title;
+    text += "<text x=\"";
+    append_fixed(text, x_offset + options.panel_width_px / 2, 2);
+    text += "\" y=\"17\" text-anchor=\"middle\" font-family=\"sans-serif\" font-size=\"14\">";
     for (const char c : panels[i].title) {
       if (c == '<')
-        title += "&lt;";
+        text += "&lt;";
       else if (c == '>')
-        title += "&gt;";
+        text += "&gt;";
       else if (c == '&')
-        title += "&amp;";
+        text += "&amp;";
       else
-        title += c;
+        text += c;
     }
-    out << "<text x=\"" << buffer
-        << "\" y=\"17\" text-anchor=\"middle\" font-family=\"sans-serif\" font-size=\"14\">" << title
-        << "</text>\n";
-    out << "<g>\n";
+    text += "</text>\n<g>\n";
     for (const auto& outline : pattern) polyline(outline, x_offset, "#b0b0b0", 2.5, options.closed_pattern);
     for (const auto& line : panels[i].polylines)
       polyline(line, x_offset, panels[i].colour, options.stroke_px, false);
-    out << "</g>\n";
+    text += "</g>\n";
     if (i > 0) {
-      std::snprintf(buffer, sizeof buffer, "%.2f", x_offset);
-      out << "<line x1=\"" << buffer << "\" y1=\"0\" x2=\"" << buffer << "\" y2=\"" << height
-          << "\" stroke=\"#dddddd\"/>\n";
+      std::string x;
+      append_fixed(x, x_offset, 2);
+      text += "<line x1=\"" + x + "\" y1=\"0\" x2=\"" + x + "\" y2=\"";
+      append_shortest(text, height);
+      text += "\" stroke=\"#dddddd\"/>\n";
     }
   }
-  out << "</svg>\n";
+  text += "</svg>\n";
+  out.write(text.data(), static_cast<std::streamsize>(text.size()));
 }
 
 }  // namespace presentpostures::io
