@@ -17,4 +17,11 @@ if(TARGET presentpostures::metrics)
   presentpostures_add_benchmark(bench_metrics bench_metrics.cpp LIBS presentpostures::metrics)
   find_package(nlohmann_json 3 REQUIRED)
   presentpostures_add_benchmark(bench_replay bench_replay.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
+  # The replay command as a whole (runs the presentpostures program as a child process).
+  if(TARGET presentpostures_cli)
+    presentpostures_add_benchmark(bench_replay_command bench_replay_command.cpp
+                                  LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
+    target_compile_definitions(bench_replay_command PRIVATE PRESENTPOSTURES_CLI="$<TARGET_FILE:presentpostures_cli>")
+    add_dependencies(bench_replay_command presentpostures_cli)
+  endif()
 endif()

@@ -60,7 +60,8 @@ namespace presentpostures::io {
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 1> zyx_angles(const Quaternion<Scalar>& q) {
   const Eigen::Matrix<Scalar, 3, 3> m = q.normalized().toRotationMatrix();
-  const Scalar cos_y = std::hypot(m(0, 0), m(1, 0));
+  // Entries of a rotation matrix are at most 1: no overflow, so no std::hypot (slow).
+  const Scalar cos_y = std::sqrt(m(0, 0) * m(0, 0) + m(1, 0) * m(1, 0));
   const Scalar y = std::atan2(-m(2, 0), cos_y);
   if (cos_y > Scalar(16) * std::numeric_limits<Scalar>::epsilon())
     return {std::atan2(m(1, 0), m(0, 0)), y, std::atan2(m(2, 1), m(2, 2))};
@@ -180,8 +181,10 @@ class BvhWriter {
         parent == no_parent ? global_[b] : Quaternion<Scalar>(global_[parent].conjugate() * global_[b]);
     Vector3 angles = zyx_angles(local) * (Scalar(180) / Scalar(3.141592653589793238462643383279502884L));
     if (written_ > 0)
-      for (Eigen::Index i = 0; i < 3; ++i)
-        angles(i) -= Scalar(360) * std::round((angles(i) - previous_[b](i)) / Scalar(360));
+      for (Eigen::Index i = 0; i < 3; ++i) {
+        const Scalar step = angles(i) - previous_[b](i);
+        if (std::abs(step) >= Scalar(180)) angles(i) -= Scalar(360) * std::round(step / Scalar(360));
+      }
     previous_[b] = angles;
     for (Eigen::Index i = 0; i < 3; ++i) append(angles(i));
     for (const std::size_t child : children_[b]) write_rotations(child);

@@ -25,7 +25,7 @@ void append_shortest(std::string& text, Scalar value) {
   static_assert(std::is_floating_point_v<Scalar>, "append_shortest: floating-point values only");
   char buffer[64];  // the longest shortest form of a double is 24 characters
   const auto result = std::to_chars(buffer, buffer + sizeof buffer, value);
-  text.append(buffer, result.ptr);
+  text.append(buffer, static_cast<std::size_t>(result.ptr - buffer));  // (pointer, length): no replace()
 }
 
 /// Appends `value` with `decimals` digits after the point, exactly as
@@ -36,7 +36,7 @@ inline void append_fixed(std::string& text, double value, int decimals) {
   const auto result =
       std::to_chars(buffer, buffer + sizeof buffer, value, std::chars_format::fixed, decimals);
   PRESENTPOSTURES_ASSERT(result.ec == std::errc(), "append_fixed: buffer too small");
-  text.append(buffer, result.ptr);
+  text.append(buffer, static_cast<std::size_t>(result.ptr - buffer));  // (pointer, length): no replace()
 }
 
 /// Appends an integer in decimal.
@@ -45,7 +45,7 @@ void append_integer(std::string& text, Integer value) {
   static_assert(std::is_integral_v<Integer>, "append_integer: integers only");
   char buffer[24];
   const auto result = std::to_chars(buffer, buffer + sizeof buffer, value);
-  text.append(buffer, result.ptr);
+  text.append(buffer, static_cast<std::size_t>(result.ptr - buffer));  // (pointer, length): no replace()
 }
 
 /// Text collected in memory and written to a borrowed stream in chunks of
