@@ -276,23 +276,25 @@ std::string orientation_file_name(const std::string& identity) {
 /// A session without a Kinect body: each watch's own orientation on the grid, and the clocks.
 void write_watch_only(pipeline::Replay& replay, const ReplayCommandOptions& options) {
   std::vector<std::unique_ptr<OutputStream>> files;
+  std::vector<std::unique_ptr<io::CsvWriter>> csv;
   for (const auto& watch : replay.watches()) {
     files.push_back(
         std::make_unique<OutputStream>(options.out + "/" + orientation_file_name(watch.identity)));
-    files.back()->stream() << "t_ms,w,x,y,z\n";
+    csv.push_back(std::make_unique<io::CsvWriter>(files.back()->stream()));
+    csv.back()->field("t_ms").field("w").field("x").field("y").field("z").end_row();
   }
-  char line[160];
   replay.run([&](const pipeline::ReplayFrame& frame) {
-    const std::string t = io::format_decimal_ms(frame.time);
     for (std::size_t w = 0; w < files.size(); ++w) {
       const auto& q = frame.watch_orientation[w];
+      csv[w]->milliseconds(frame.time);
       if (q)
-        std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g,%.17g\n", q->w(), q->x(), q->y(), q->z());
+        csv[w]->number(q->w()).number(q->x()).number(q->y()).number(q->z());
       else
-        std::snprintf(line, sizeof line, ",nan,nan,nan,nan\n");
-      files[w]->stream() << t << line;
+        csv[w]->field("nan").field("nan").field("nan").field("nan");
+      csv[w]->end_row();
     }
   });
+  for (auto& writer : csv) writer->flush();
   nlohmann::json watches = nlohmann::json::array();
   for (const auto& watch : replay.watches())
     watches.push_back({{"sensor", watch.identity},
@@ -383,11 +385,13 @@ void run(const ReplayCommandOptions& options) {
   ReplayExtras extras(replay, setups, extras_options);
 
   std::vector<std::unique_ptr<OutputStream>> trace_files, bvh_files;
+  std::vector<std::unique_ptr<io::CsvWriter>> traces;
   std::vector<std::unique_ptr<io::BvhWriter<double>>> bvh;
   for (const Setup setup : setups) {
     const std::string name = to_string(setup);
     trace_files.push_back(std::make_unique<OutputStream>(options.out + "/trace_" + name + ".csv"));
-    trace_files.back()->stream() << "t_ms,x,y,z\n";
+    traces.push_back(std::make_unique<io::CsvWriter>(trace_files.back()->stream()));
+    traces.back()->field("t_ms").field("x").field("y").field("z").end_row();
     bvh_files.push_back(std::make_unique<OutputStream>(options.out + "/motion_" + name + ".bvh"));
     bvh.push_back(std::make_unique<io::BvhWriter<double>>(bvh_files.back()->stream(), replay.skeleton(),
                                                           frame_count, replay.frame()));
@@ -425,10 +429,8 @@ void run(const ReplayCommandOptions& options) {
   std::vector<std::size_t> figure_points(setups.size(), 0);
   const bool progress = isatty(STDERR_FILENO) != 0;
   std::vector<kinect_v2::BodyPose<double>> rest(setups.size());
-  char line[160];
   std::size_t done = 0;
   replay.run([&](const pipeline::ReplayFrame& frame) {
-    const std::string t = io::format_decimal_ms(frame.time);
     bool drawing = false;
     for (const auto& w : figure_windows)
       if (frame.time >= w.begin && frame.time < w.end) drawing = true;
@@ -441,11 +443,12 @@ void run(const ReplayCommandOptions& options) {
                        truth_plane->board_from_world(*true_wrist));
     for (std::size_t s = 0; s < setups.size(); ++s) {
       const auto& p = frame.trace[s].position;
+      traces[s]->milliseconds(frame.time);
       if (p)
-        std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g\n", p->x(), p->y(), p->z());
+        traces[s]->number(p->x()).number(p->y()).number(p->z());
       else
-        std::snprintf(line, sizeof line, ",nan,nan,nan\n");
-      trace_files[s]->stream() << t << line;
+        traces[s]->field("nan").field("nan").field("nan");
+      traces[s]->end_row();
       if (frame.body[s]) {
         rest[s] = *frame.body[s];
       } else if (rest[s].world_q_bone.empty()) {
@@ -479,7 +482,10 @@ void run(const ReplayCommandOptions& options) {
   });
   if (progress) std::fprintf(stderr, "\n");
   print_diagnostics(prepare_diagnostics);
-  for (std::size_t s = 0; s < setups.size(); ++s) bvh[s]->finish();
+  for (std::size_t s = 0; s < setups.size(); ++s) {
+    bvh[s]->finish();
+    traces[s]->flush();
+  }
   std::unique_ptr<OutputStream> svg;
 
   nlohmann::json report;
