@@ -1,5 +1,7 @@
 #include <catch2/catch.hpp>
+#include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <limits>
@@ -7,6 +9,7 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <string_view>
 
 using namespace presentpostures;
 
@@ -136,6 +139,101 @@ TEST_CASE("CsvWriter rows read back exactly through CsvReader", "[csv]") {
   std::ostringstream small;
   io::CsvWriter(small).number(0.1).number(-0.0).number(1e-5).number(2.5f).end_row();
   CHECK(small.str() == "0.1,-0,1e-05,2.5\n");
+}
+
+TEST_CASE("append_shortest writes the characters of std::to_chars", "[csv]") {
+  // The fast path (detail::shortest_double_fast, normal doubles 1e-4 <= |v| < 2^52) against
+  // std::to_chars, the oracle, on values of every kind it sees and its edges.
+  std::mt19937_64 rng(20261222);
+  std::uniform_int_distribution<std::uint64_t> bits;
+  std::uniform_real_distribution<double> unit(0, 1);
+  std::uniform_int_distribution<int> exponent(-16, 53), small_exponent(-6, 17);
+  std::uniform_int_distribution<std::int64_t> integer(-(std::int64_t(1) << 53), std::int64_t(1) << 53);
+  std::size_t fast = 0;
+  const auto check = [&](double v) {
+    char expected[64];
+    const auto result = std::to_chars(expected, expected + sizeof expected, v);
+    std::string text;
+    io::append_shortest(text, v);
+    char direct[64];
+    if (io::detail::shortest_double_fast(direct, v) != nullptr) ++fast;
+    if (text != std::string_view(expected, static_cast<std::size_t>(result.ptr - expected))) {
+      std::printf("append_shortest(%a) = %s, to_chars: %.*s\n", v, text.c_str(),
+                  static_cast<int>(result.ptr - expected), expected);
+      return false;
+    }
+    return true;
+  };
+  for (int i = 0; i < 2'000'000; ++i) {
+    double v = 0;
+    switch (i % 8) {
+      case 0: {  // any bit pattern
+        const std::uint64_t b = bits(rng);
+        std::memcpy(&v, &b, sizeof v);
+        break;
+      }
+      case 1:  // uniform in [2^(e-1), 2^e): the fast range and beyond it
+        v = std::ldexp(1 + unit(rng), exponent(rng) - 1);
+        break;
+      case 2:  // angles in degrees and positions in metres, as a BVH has
+        v = (unit(rng) - 0.5) * 720;
+        break;
+      case 3:  // short decimals (0.1, 2.25, 1e-3): the digits are removed down to a few
+        v = static_cast<double>(integer(rng) % 100000) * std::pow(10.0, -small_exponent(rng));
+        break;
+      case 4:  // integers up to 2^53
+        v = static_cast<double>(integer(rng));
+        break;
+      case 5: {  // powers of two (the interval's lower half is half as wide) and neighbours
+        const double p = std::ldexp(1.0, exponent(rng) - 4);
+        v = (i / 8) % 3 == 0 ? p : (i / 8) % 3 == 1 ? std::nextafter(p, 0.0) : std::nextafter(p, 1e300);
+        break;
+      }
+      case 6: {  // neighbours of short decimals (ties and interval ends)
+        const double d = static_cast<double>(integer(rng) % 1000) * std::pow(10.0, -small_exponent(rng));
+        v = (i / 8) % 2 == 0 ? std::nextafter(d, 0.0) : std::nextafter(d, 1e300);
+        break;
+      }
+      default: {  // the edges of the fast range
+        const double edges[] = {1e-4,
+                                0.0001000000000000001,
+                                4503599627370496.0,
+                                4503599627370495.5,
+                                9.999999999999999e-05,
+                                1,
+                                10,
+                                0.5,
+                                1e15,
+                                1e16};
+        v = std::nextafter(edges[(i / 8) % 10], (i / 80) % 2 ? 0.0 : 1e300);
+        if ((i / 160) % 2) v = -v;
+      }
+    }
+    REQUIRE(check(v));
+  }
+  for (const double v : {0.0,
+                         -0.0,
+                         0.1,
+                         0.2,
+                         0.3,
+                         1.0 / 3,
+                         2.0 / 3,
+                         123456.789,
+                         1e-4,
+                         0.0001,
+                         1.5e-4,
+                         4503599627370495.5,
+                         4503599627370496.0,
+                         9007199254740993.0,
+                         1e22,
+                         5e-324,
+                         std::numeric_limits<double>::max(),
+                         std::numeric_limits<double>::min(),
+                         std::numeric_limits<double>::infinity(),
+                         std::numeric_limits<double>::quiet_NaN()})
+    REQUIRE(check(v));
+  // Most values went through the fast path (else this test would test std::to_chars with itself).
+  CHECK(fast > 1'000'000);
 }
 
 TEST_CASE("append_fixed prints as printf %.*f", "[csv]") {

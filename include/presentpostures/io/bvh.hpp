@@ -121,9 +121,13 @@ class BvhWriter {
     global_.resize(skeleton_.size());
     for (std::size_t b = 0; b < skeleton_.size(); ++b)
       global_[b] = world_q_bone[b].normalized() * skeleton_.bone(b).world_q_bone_rest.conjugate();
+    // The row is written into row_ (room for every number) and appended once: one copy per row.
+    row_.resize((3 + 3 * skeleton_.size()) * (shortest_max_chars + 1));
+    row_end_ = row_.data();
     for (std::size_t i = 0; i < 3; ++i) append(root_position(static_cast<Eigen::Index>(i)));
     write_rotations(root_);
-    rows_.text().back() = '\n';
+    row_end_[-1] = '\n';
+    rows_.text().append(row_.data(), static_cast<std::size_t>(row_end_ - row_.data()));
     rows_.write_if_full();
     ++written_;
   }
@@ -145,8 +149,8 @@ class BvhWriter {
   }
 
   void append(Scalar value) {
-    append_shortest(rows_.text(), value);
-    rows_.text() += ' ';
+    row_end_ = write_shortest(row_end_, value);
+    *row_end_++ = ' ';
   }
 
   Vector3 rest_vector(std::size_t b) const {
@@ -200,6 +204,8 @@ class BvhWriter {
   std::vector<std::vector<std::size_t>> children_;
   std::vector<Quaternion<Scalar>> global_;
   std::vector<Vector3> previous_;
+  std::vector<char> row_;    // the frame's row being written
+  char* row_end_ = nullptr;  // its end so far
 };
 
 /// One pose for write_bvh.

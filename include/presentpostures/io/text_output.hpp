@@ -9,6 +9,8 @@
 
 #include <charconv>
 #include <cstddef>
+#include <cstdint>
+#include <cstring>
 #include <ostream>
 #include <presentpostures/error.hpp>
 #include <string>
@@ -18,14 +20,163 @@
 
 namespace presentpostures::io {
 
-/// Appends `value` in the shortest decimal form that std::from_chars (and
-/// strtod) reads back to the same Scalar: "0.1", "1e-05", "-0", "nan", "inf".
+namespace detail {
+
+#if defined(__SIZEOF_INT128__)
+__extension__ typedef unsigned __int128 TextUint128;
+
+/// 10^0 ... 10^19 (the uint64 range).
+struct TextPowers10 {
+  std::uint64_t value[20];
+  constexpr TextPowers10() : value{} {
+    value[0] = 1;
+    for (int i = 1; i < 20; ++i) value[i] = value[i - 1] * 10;
+  }
+  constexpr std::uint64_t operator[](int i) const { return value[i]; }
+};
+inline constexpr TextPowers10 power10{};
+
+/// Writes `value` < 10^8 as exactly 8 digits (leading zeros).
+inline void write_8_digits(char* out, std::uint32_t value) {
+  static constexpr char pairs[] =
+      "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
+      "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
+      "8081828384858687888990919293949596979899";
+  const std::uint32_t high = value / 10000, low = value % 10000;
+  std::memcpy(out, pairs + 2 * (high / 100), 2);
+  std::memcpy(out + 2, pairs + 2 * (high % 100), 2);
+  std::memcpy(out + 4, pairs + 2 * (low / 100), 2);
+  std::memcpy(out + 6, pairs + 2 * (low % 100), 2);
+}
+
+/// Writes the shortest round-trip form of `value` exactly as std::to_chars(first, last, value)
+/// would, for normal doubles with 1e-4 <= |value| < 2^52 (a BVH's angles and positions), and
+/// returns the end (`out` needs 40 bytes); returns nullptr for every other value (the caller then uses
+/// std::to_chars). libstdc++'s to_chars (Ryu) took ~60 ns a number here, most of a replay's BVH output; this
+/// takes about a third. The method: value = m * 2^e; with 10^k chosen so that value * 10^k has
+/// 18 or 19 integer digits, the value and its rounding interval (half an ulp each side, a
+/// quarter below a power of two; the ends belong to it when m is even, as strtod rounds to
+/// even) are exact 128-bit fixed-point numbers m * 10^k / 2^-e. Digits are removed while a
+/// number with fewer digits stays inside the interval (Ryu's criterion, Adams 2018, PLDI); the
+/// last kept digits are rounded to the nearest, ties to even, and kept inside the interval.
+/// Then fixed or scientific notation, whichever is shorter, fixed on a tie (the C++17 rule for
+/// to_chars without a format). tests/test_csv.cpp compares it with std::to_chars on ~10^7 values.
+inline char* shortest_double_fast(char* out, double value) {
+  std::uint64_t bits = 0;
+  std::memcpy(&bits, &value, sizeof bits);
+  const int biased = static_cast<int>((bits >> 52) & 0x7ff);
+  const std::uint64_t fraction = bits & ((std::uint64_t(1) << 52) - 1);
+  const int e = biased - 1075;                // |value| = m * 2^e
+  if (biased == 0 || e > -1) return nullptr;  // zero, subnormal, >= 2^52, inf, nan
+  const std::uint64_t m = fraction | (std::uint64_t(1) << 52);
+  // floor(log10(2^(e+52))) <= floor(log10|value|) <= that + 1: 78913 / 2^18 ~ log10(2).
+  const int log10_low = (e + 52) >= 0 ? ((e + 52) * 78913) >> 18 : -((-(e + 52) * 78913 + 262143) >> 18);
+  const int k = 17 - log10_low;  // |value| * 10^k in [10^17, 10^19)
+  if (k < 0 || k > 21) return nullptr;
+  constexpr std::uint64_t e19 = 10000000000000000000u;
+  const TextUint128 p10 = k <= 19 ? TextUint128(power10[k]) : TextUint128(power10[k - 19]) * e19;
+  const int shift = 2 - e;  // the fixed point's fraction bits, 3 to 73 here
+  const TextUint128 mask = (TextUint128(1) << shift) - 1;
+  const TextUint128 mid = TextUint128(4 * m) * p10;
+  const TextUint128 high = mid + 2 * p10;
+  const TextUint128 low = mid - ((fraction == 0 && biased > 1) ? p10 : 2 * p10);
+  const bool inclusive = (m & 1) == 0;
+  std::uint64_t lo = static_cast<std::uint64_t>(low >> shift), hi = static_cast<std::uint64_t>(high >> shift);
+  std::uint64_t x = static_cast<std::uint64_t>(mid >> shift);
+  bool lo_exact = (low & mask) == 0, hi_exact = (high & mask) == 0, x_rest_zero = (mid & mask) == 0;
+  // The smallest and largest candidate at the current number of digits.
+  const auto first = [&](std::uint64_t t, bool exact) { return t + ((exact && inclusive) ? 0 : 1); };
+  const auto last = [&](std::uint64_t t, bool exact) { return t - ((exact && !inclusive) ? 1 : 0); };
+  int removed = 0;
+  unsigned x_digit = 0;
+  bool x_digit_valid = false;  // a digit of the value was removed (the rounding looks at it)
+  while (true) {
+    const std::uint64_t lo_next = lo / 10, hi_next = hi / 10;
+    const bool lo_exact_next = lo_exact && lo % 10 == 0, hi_exact_next = hi_exact && hi % 10 == 0;
+    if (first(lo_next, lo_exact_next) > last(hi_next, hi_exact_next)) break;
+    lo = lo_next;
+    hi = hi_next;
+    lo_exact = lo_exact_next;
+    hi_exact = hi_exact_next;
+    if (x_digit_valid) x_rest_zero = x_rest_zero && x_digit == 0;
+    x_digit = static_cast<unsigned>(x % 10);
+    x_digit_valid = true;
+    x /= 10;
+    ++removed;
+  }
+  if (!x_digit_valid) return nullptr;  // 18+ digits needed: cannot happen for a double; be safe
+  const bool round_up = x_digit > 5 || (x_digit == 5 && (!x_rest_zero || (x & 1) != 0));
+  std::uint64_t digits = x + (round_up ? 1 : 0);
+  const std::uint64_t lo_c = first(lo, lo_exact), hi_c = last(hi, hi_exact);
+  if (digits < lo_c) digits = lo_c;
+  if (digits > hi_c) digits = hi_c;
+  // digits * 10^(removed - k): n significant digits, scientific exponent sci.
+  // At most 17 digits (< 10^17): 1 + 8 + 8 of them, two at a time from a table, independent
+  // halves; the buffer is padded so that fixed-size copies (no length-dependent loops) can read on.
+  char buffer[40] = {};
+  buffer[0] = static_cast<char>('0' + digits / 10000000000000000u);
+  write_8_digits(buffer + 1, static_cast<std::uint32_t>(digits / 100000000 % 100000000));
+  write_8_digits(buffer + 9, static_cast<std::uint32_t>(digits % 100000000));
+  // The number of digits: from the bit length (log10(2) ~ 1233 / 4096), corrected by one compare.
+  const int estimate = ((64 - __builtin_clzll(digits)) * 1233) >> 12;
+  const int n = estimate + (digits >= power10[estimate] ? 1 : 0);
+  const char* significant = buffer + 17 - n;
+  const int sci = n - 1 + removed - k;  // value = d.ddd * 10^sci, -4 <= sci <= 15 here
+  const int sci_length = n + (n > 1 ? 1 : 0) + 4;
+  const int fixed_length = sci >= 0 ? (n <= sci + 1 ? sci + 1 : n + 1) : n + 1 - sci;
+  if (bits >> 63) *out++ = '-';
+  if (fixed_length <= sci_length) {
+    if (sci >= 0 && n > sci + 1) {  // 12.5: the digits, then the fraction moved right by the point
+      std::memcpy(out, significant, 17);
+      std::memcpy(out + sci + 2, significant + sci + 1, 16);
+      out[sci + 1] = '.';
+      return out + n + 1;
+    }
+    if (sci < 0) {  // 0.0125
+      std::memcpy(out, "0.000", 5);
+      std::memcpy(out + 1 - sci, significant, 17);
+      return out + n + 1 - sci;
+    }
+    for (int i = 0; i <= sci; ++i) *out++ = i < n ? significant[i] : '0';  // 1250
+    return out;
+  }
+  *out++ = significant[0];  // 1e-04, 1.5e+15
+  if (n > 1) {
+    *out++ = '.';
+    for (int i = 1; i < n; ++i) *out++ = significant[i];
+  }
+  *out++ = 'e';
+  *out++ = sci < 0 ? '-' : '+';
+  const int magnitude = sci < 0 ? -sci : sci;
+  *out++ = static_cast<char>('0' + magnitude / 10);
+  *out++ = static_cast<char>('0' + magnitude % 10);
+  return out;
+}
+#else
+inline char* shortest_double_fast(char*, double) { return nullptr; }
+#endif
+
+}  // namespace detail
+
+/// Writes `value` in the shortest decimal form that std::from_chars (and
+/// strtod) reads back to the same Scalar: "0.1", "1e-05", "-0", "nan", "inf"
+/// (the characters of std::to_chars(first, last, value)) at `out`, which has
+/// room for shortest_max_chars; returns the end.
+inline constexpr std::size_t shortest_max_chars = 64;  // a double needs 24, the fast path 40
+template <class Scalar>
+char* write_shortest(char* out, Scalar value) {
+  static_assert(std::is_floating_point_v<Scalar>, "write_shortest: floating-point values only");
+  if constexpr (std::is_same_v<Scalar, double>)
+    if (char* end = detail::shortest_double_fast(out, value)) return end;
+  return std::to_chars(out, out + shortest_max_chars, value).ptr;
+}
+
+/// Appends write_shortest(value) to `text`.
 template <class Scalar>
 void append_shortest(std::string& text, Scalar value) {
-  static_assert(std::is_floating_point_v<Scalar>, "append_shortest: floating-point values only");
-  char buffer[64];  // the longest shortest form of a double is 24 characters
-  const auto result = std::to_chars(buffer, buffer + sizeof buffer, value);
-  text.append(buffer, static_cast<std::size_t>(result.ptr - buffer));  // (pointer, length): no replace()
+  char buffer[shortest_max_chars];
+  const char* end = write_shortest(buffer, value);
+  text.append(buffer, static_cast<std::size_t>(end - buffer));  // (pointer, length): no replace()
 }
 
 /// Appends `value` with `decimals` digits after the point, exactly as
