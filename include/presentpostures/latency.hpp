@@ -109,10 +109,10 @@ namespace detail {
 
 /// The two samples around t no more than max_gap apart, and the fraction; nullopt otherwise.
 template <class T>
-std::optional<std::pair<std::size_t, double>> bracket(const std::vector<std::pair<Nanoseconds, T>>& samples,
-                                                      Nanoseconds t, Nanoseconds max_gap) {
-  const auto after = std::lower_bound(samples.begin(), samples.end(), t,
-                                      [](const auto& s, Nanoseconds time) { return s.first < time; });
+std::optional<std::pair<std::size_t, double>> bracket_from(
+    const std::vector<std::pair<Nanoseconds, T>>& samples,
+    typename std::vector<std::pair<Nanoseconds, T>>::const_iterator after, Nanoseconds t,
+    Nanoseconds max_gap) {
   if (after == samples.end()) return std::nullopt;
   if (after->first == t) return std::pair{static_cast<std::size_t>(after - samples.begin()), 0.0};
   if (after == samples.begin()) return std::nullopt;
@@ -121,6 +121,16 @@ std::optional<std::pair<std::size_t, double>> bracket(const std::vector<std::pai
   if (span > max_gap || span.count() <= 0) return std::nullopt;
   return std::pair{static_cast<std::size_t>(before - samples.begin()),
                    static_cast<double>((t - before->first).count()) / static_cast<double>(span.count())};
+}
+
+/// The two samples around t no more than max_gap apart, and the fraction; nullopt otherwise.
+template <class T>
+std::optional<std::pair<std::size_t, double>> bracket(const std::vector<std::pair<Nanoseconds, T>>& samples,
+                                                      Nanoseconds t, Nanoseconds max_gap) {
+  return bracket_from(samples,
+                      std::lower_bound(samples.begin(), samples.end(), t,
+                                       [](const auto& s, Nanoseconds time) { return s.first < time; }),
+                      t, max_gap);
 }
 
 template <class Scalar>
@@ -132,17 +142,24 @@ std::optional<Quaternion<Scalar>> orientation_at(
   return slerp(s[b->first].second, s[b->first + 1].second, static_cast<Scalar>(b->second));
 }
 
+/// The unit direction at t, linear between the bracketing samples (`b`, from bracket or bracket_from).
 template <class Scalar>
-std::optional<Eigen::Matrix<Scalar, 3, 1>> direction_at(
-    const std::vector<std::pair<Nanoseconds, Eigen::Matrix<Scalar, 3, 1>>>& s, Nanoseconds t,
-    Nanoseconds max_gap) {
-  const auto b = bracket(s, t, max_gap);
+std::optional<Eigen::Matrix<Scalar, 3, 1>> direction_in(
+    const std::vector<std::pair<Nanoseconds, Eigen::Matrix<Scalar, 3, 1>>>& s,
+    const std::optional<std::pair<std::size_t, double>>& b) {
   if (!b) return std::nullopt;
   if (b->second == 0.0) return s[b->first].second;
   const auto f = static_cast<Scalar>(b->second);
   const Eigen::Matrix<Scalar, 3, 1> d = (1 - f) * s[b->first].second + f * s[b->first + 1].second;
   if (!(d.norm() > Scalar(1e-9))) return std::nullopt;
   return d.normalized();
+}
+
+template <class Scalar>
+std::optional<Eigen::Matrix<Scalar, 3, 1>> direction_at(
+    const std::vector<std::pair<Nanoseconds, Eigen::Matrix<Scalar, 3, 1>>>& s, Nanoseconds t,
+    Nanoseconds max_gap) {
+  return direction_in(s, bracket(s, t, max_gap));
 }
 
 template <class Scalar>
@@ -334,32 +351,53 @@ LatencyEstimate<Scalar> estimate_kinect_latency(const std::vector<DirectionPair<
   }
   estimate.watch_rms_speed =
       speed_count ? std::sqrt(speed_sum2 / static_cast<Scalar>(speed_count)) : Scalar(0);
-  // The cost at `lag` over the instants of `use` (all, or those valid at every lag of a range).
-  const auto cost_at = [&](Nanoseconds lag, const std::vector<std::vector<std::size_t>>* use,
-                           std::size_t& n) {
-    double sum = 0;
-    n = 0;
+  // The cost at each lag from + l * scan_step (l < lags) over the instants of `use` (all, or
+  // those valid at every lag of a range), and the pairs at each. Instants outside, lags inside:
+  // the Kinect bracket then moves forward instead of being searched for at every lag (that
+  // search was most of a replay's latency estimate); each lag still adds its instants in the
+  // same order, so every sum, and the estimate, is the same to the bit.
+  const auto costs_at = [&](Nanoseconds from, std::size_t lags,
+                            const std::vector<std::vector<std::size_t>>* use,
+                            std::vector<std::size_t>& pairs) {
+    std::vector<double> sum(lags, 0.0);
+    pairs.assign(lags, 0);
+    const auto earlier = [](const auto& sample, Nanoseconds time) { return sample.first < time; };
     for (std::size_t b = 0; b < bones.size(); ++b) {
+      const auto& kinect = bones[b].kinect;
       const std::size_t count = use ? (*use)[b].size() : instants[b].size();
       for (std::size_t j = 0; j < count; ++j) {
         const std::size_t i = use ? (*use)[b][j] : j;
-        const auto k = detail::direction_at(bones[b].kinect, instants[b][i].first + lag, options.max_gap);
-        if (!k) continue;
-        const double angle = static_cast<double>(detail::direction_angle<Scalar>(instants[b][i].second, *k));
-        sum += angle * angle;
-        ++n;
+        const Nanoseconds start = instants[b][i].first + from;
+        auto after = std::lower_bound(kinect.begin(), kinect.end(), start, earlier);
+        for (std::size_t l = 0; l < lags; ++l) {
+          const Nanoseconds t = start + static_cast<std::int64_t>(l) * options.scan_step;
+          while (after != kinect.end() && after->first < t) ++after;
+          const auto k =
+              detail::direction_in(kinect, detail::bracket_from(kinect, after, t, options.max_gap));
+          if (!k) continue;
+          const double angle =
+              static_cast<double>(detail::direction_angle<Scalar>(instants[b][i].second, *k));
+          sum[l] += angle * angle;
+          ++pairs[l];
+        }
       }
     }
-    return n ? sum / static_cast<double>(n) : std::numeric_limits<double>::infinity();
+    std::vector<double> cost(lags);
+    for (std::size_t l = 0; l < lags; ++l)
+      cost[l] = pairs[l] ? sum[l] / static_cast<double>(pairs[l]) : std::numeric_limits<double>::infinity();
+    return cost;
+  };
+  const auto lag_count = [&](Nanoseconds from, Nanoseconds to) {
+    return static_cast<std::size_t>((to - from) / options.scan_step) + 1;
   };
   // Stage 1: the whole range, each lag over the instants it can pair (where
   // the Kinect tracks the bone in short runs, few instants pair at every lag).
-  std::vector<double> cost;
-  std::size_t best = 0, n = 0;
-  for (Nanoseconds lag = options.min_lag; lag <= options.max_lag; lag += options.scan_step) {
-    cost.push_back(cost_at(lag, nullptr, n));
-    if (cost.back() < cost[best]) best = cost.size() - 1;
-  }
+  std::vector<std::size_t> pairs;
+  const std::vector<double> cost =
+      costs_at(options.min_lag, lag_count(options.min_lag, options.max_lag), nullptr, pairs);
+  std::size_t best = 0;
+  for (std::size_t l = 1; l < cost.size(); ++l)
+    if (cost[l] < cost[best]) best = l;
   double mean_cost = 0;
   std::size_t finite = 0;
   for (const double c : cost)
@@ -383,15 +421,11 @@ LatencyEstimate<Scalar> estimate_kinect_latency(const std::vector<DirectionPair<
       if (all && detail::direction_at(bones[b].kinect, instants[b][i].first + to, options.max_gap))
         valid[b].push_back(i);
     }
-  std::vector<double> fine;
-  std::size_t fine_best = 0, best_pairs = 0;
-  for (Nanoseconds lag = from; lag <= to; lag += options.scan_step) {
-    fine.push_back(cost_at(lag, &valid, n));
-    if (fine.size() == 1 || fine.back() < fine[fine_best]) {
-      fine_best = fine.size() - 1;
-      best_pairs = n;
-    }
-  }
+  const std::vector<double> fine = costs_at(from, lag_count(from, to), &valid, pairs);
+  std::size_t fine_best = 0;
+  for (std::size_t l = 1; l < fine.size(); ++l)
+    if (fine[l] < fine[fine_best]) fine_best = l;
+  const std::size_t best_pairs = pairs[fine_best];
   estimate.correlation = mean_cost > 0 && std::isfinite(fine[fine_best])
                              ? static_cast<Scalar>(1 - fine[fine_best] / mean_cost)
                              : Scalar(0);
