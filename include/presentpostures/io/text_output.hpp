@@ -49,18 +49,19 @@ inline void write_8_digits(char* out, std::uint32_t value) {
   std::memcpy(out + 6, pairs + 2 * (low % 100), 2);
 }
 
-/// Writes the shortest round-trip form of `value` exactly as std::to_chars(first, last, value)
-/// would, for normal doubles with 1e-4 <= |value| < 2^52 (a BVH's angles and positions), and
-/// returns the end (`out` needs 40 bytes); returns nullptr for every other value (the caller then uses
-/// std::to_chars). libstdc++'s to_chars (Ryu) took ~60 ns a number here, most of a replay's BVH output; this
-/// takes about a third. The method: value = m * 2^e; with 10^k chosen so that value * 10^k has
-/// 18 or 19 integer digits, the value and its rounding interval (half an ulp each side, a
-/// quarter below a power of two; the ends belong to it when m is even, as strtod rounds to
-/// even) are exact 128-bit fixed-point numbers m * 10^k / 2^-e. Digits are removed while a
-/// number with fewer digits stays inside the interval (Ryu's criterion, Adams 2018, PLDI); the
-/// last kept digits are rounded to the nearest, ties to even, and kept inside the interval.
-/// Then fixed or scientific notation, whichever is shorter, fixed on a tie (the C++17 rule for
-/// to_chars without a format). tests/test_csv.cpp compares it with std::to_chars on ~10^7 values.
+/// Writes the shortest round-trip form of `value` exactly as std::to_chars would, for
+/// normal doubles with 1e-4 <= |value| < 2^52 (a BVH's angles and positions), and returns
+/// the end (`out` needs 40 bytes); nullptr for every other value (then use std::to_chars).
+/// libstdc++'s to_chars (Ryu) took 54-55 ns a number here, the largest part of a replay's
+/// BVH output; this 41-43 ns (docs/kernels.md). The method: value = m * 2^e; with 10^k such
+/// that value * 10^k has 18 or 19 integer digits, the value and its rounding interval (half
+/// an ulp each side, a quarter below a power of two; the ends belong to it when m is even,
+/// as strtod rounds to even) are exact 128-bit fixed-point numbers 4m * 10^k / 2^(2 - e).
+/// Digits are removed while a number with fewer digits stays inside the interval (Ryu's
+/// criterion, Adams 2018, PLDI); the last kept digits are rounded to nearest, ties to even,
+/// and kept inside the interval. Then fixed or scientific notation, whichever is shorter,
+/// fixed on a tie (C++17's rule for to_chars without a format). tests/test_csv.cpp checks
+/// it against std::to_chars on 2 million values.
 inline char* shortest_double_fast(char* out, double value) {
   std::uint64_t bits = 0;
   std::memcpy(&bits, &value, sizeof bits);
