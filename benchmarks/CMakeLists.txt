@@ -25,6 +25,13 @@ if(TARGET presentpostures::metrics)
     presentpostures_add_benchmark(bench_live bench_live.cpp LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
     # tests/kinect_body_support.hpp: the synthetic body test_live.cpp uses too.
     target_include_directories(bench_live PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+    # The replay command as a whole (runs the presentpostures program as a child process).
+    if(TARGET presentpostures_cli)
+      presentpostures_add_benchmark(bench_replay_command bench_replay_command.cpp
+                                    LIBS presentpostures::metrics nlohmann_json::nlohmann_json)
+      target_compile_definitions(bench_replay_command PRIVATE PRESENTPOSTURES_CLI="$<TARGET_FILE:presentpostures_cli>")
+      add_dependencies(bench_replay_command presentpostures_cli)
+    endif()
   endif()
 endif()
 if(TARGET presentpostures_osc AND TARGET nlohmann_json::nlohmann_json)

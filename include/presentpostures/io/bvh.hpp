@@ -36,7 +36,6 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
-#include <cstdio>
 #include <fstream>
 #include <istream>
 #include <iterator>
@@ -44,6 +43,7 @@
 #include <optional>
 #include <ostream>
 #include <presentpostures/error.hpp>
+#include <presentpostures/io/text_output.hpp>
 #include <presentpostures/io/validate.hpp>
 #include <presentpostures/quaternion.hpp>
 #include <presentpostures/skeleton.hpp>
@@ -61,7 +61,8 @@ namespace presentpostures::io {
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 1> zyx_angles(const Quaternion<Scalar>& q) {
   const Eigen::Matrix<Scalar, 3, 3> m = q.normalized().toRotationMatrix();
-  const Scalar cos_y = std::hypot(m(0, 0), m(1, 0));
+  // Entries of a rotation matrix are at most 1: no overflow, so no std::hypot (slow).
+  const Scalar cos_y = std::sqrt(m(0, 0) * m(0, 0) + m(1, 0) * m(1, 0));
   const Scalar y = std::atan2(-m(2, 0), cos_y);
   if (cos_y > Scalar(16) * std::numeric_limits<Scalar>::epsilon())
     return {std::atan2(m(1, 0), m(0, 0)), y, std::atan2(m(2, 1), m(2, 2))};
@@ -80,9 +81,11 @@ Quaternion<Scalar> from_zyx_angles(const Eigen::Matrix<Scalar, 3, 1>& zyx) {
 }
 
 /// Writes a BVH file frame by frame (streaming: memory does not grow with
-/// the number of frames). The frame count goes into the header, so it is
-/// given up front; finish() checks it. The writer borrows the stream and the
-/// skeleton, which must outlive it.
+/// the number of frames; rows go to the stream in chunks of about 1 MiB).
+/// Numbers are written in their shortest round-trip form for Scalar, so
+/// read_bvh gives back the written values exactly. The frame count goes into
+/// the header, so it is given up front; finish() checks it. The writer
+/// borrows the stream and the skeleton, which must outlive it.
 template <class Scalar>
 class BvhWriter {
  public:
@@ -92,7 +95,7 @@ class BvhWriter {
   /// root bone; frame_time > 0.
   BvhWriter(std::ostream& out, const Skeleton<Scalar>& skeleton, std::size_t frame_count,
             Nanoseconds frame_time)
-      : out_(out), skeleton_(skeleton), frame_count_(frame_count) {
+      : out_(out), rows_(out), skeleton_(skeleton), frame_count_(frame_count) {
     PRESENTPOSTURES_ASSERT(frame_time.count() > 0, "BvhWriter: frame_time must be positive");
     std::size_t roots = 0;
     for (std::size_t b = 0; b < skeleton.size(); ++b)
@@ -118,11 +121,14 @@ class BvhWriter {
     global_.resize(skeleton_.size());
     for (std::size_t b = 0; b < skeleton_.size(); ++b)
       global_[b] = world_q_bone[b].normalized() * skeleton_.bone(b).world_q_bone_rest.conjugate();
-    line_.clear();
+    // The row is written into row_ (room for every number) and appended once: one copy per row.
+    row_.resize((3 + 3 * skeleton_.size()) * (shortest_max_chars + 1));
+    row_end_ = row_.data();
     for (std::size_t i = 0; i < 3; ++i) append(root_position(static_cast<Eigen::Index>(i)));
     write_rotations(root_);
-    line_.back() = '\n';
-    out_ << line_;
+    row_end_[-1] = '\n';
+    rows_.text().append(row_.data(), static_cast<std::size_t>(row_end_ - row_.data()));
+    rows_.write_if_full();
     ++written_;
   }
 
@@ -131,19 +137,20 @@ class BvhWriter {
   /// Precondition: every announced frame was written. Flushes.
   void finish() {
     PRESENTPOSTURES_ASSERT(written_ == frame_count_, "BvhWriter::finish: fewer frames than announced");
-    out_.flush();
+    rows_.flush();
   }
 
  private:
-  static std::string number(double value) {
-    char buffer[32];
-    std::snprintf(buffer, sizeof buffer, "%.9g", value);
-    return buffer;
+  template <class Number>
+  static std::string number(Number value) {
+    std::string text;
+    append_shortest(text, value);
+    return text;
   }
 
   void append(Scalar value) {
-    line_ += number(static_cast<double>(value));
-    line_ += ' ';
+    row_end_ = write_shortest(row_end_, value);
+    *row_end_++ = ' ';
   }
 
   Vector3 rest_vector(std::size_t b) const {
@@ -151,8 +158,8 @@ class BvhWriter {
   }
 
   void write_offset(const Vector3& offset, const std::string& indent) {
-    out_ << indent << "OFFSET " << number(static_cast<double>(offset.x())) << ' '
-         << number(static_cast<double>(offset.y())) << ' ' << number(static_cast<double>(offset.z())) << '\n';
+    out_ << indent << "OFFSET " << number(offset.x()) << ' ' << number(offset.y()) << ' '
+         << number(offset.z()) << '\n';
   }
 
   void write_joint(std::size_t b, std::size_t depth) {
@@ -179,14 +186,17 @@ class BvhWriter {
         parent == no_parent ? global_[b] : Quaternion<Scalar>(global_[parent].conjugate() * global_[b]);
     Vector3 angles = zyx_angles(local) * (Scalar(180) / Scalar(3.141592653589793238462643383279502884L));
     if (written_ > 0)
-      for (Eigen::Index i = 0; i < 3; ++i)
-        angles(i) -= Scalar(360) * std::round((angles(i) - previous_[b](i)) / Scalar(360));
+      for (Eigen::Index i = 0; i < 3; ++i) {
+        const Scalar step = angles(i) - previous_[b](i);
+        if (std::abs(step) >= Scalar(180)) angles(i) -= Scalar(360) * std::round(step / Scalar(360));
+      }
     previous_[b] = angles;
     for (Eigen::Index i = 0; i < 3; ++i) append(angles(i));
     for (const std::size_t child : children_[b]) write_rotations(child);
   }
 
   std::ostream& out_;
+  ChunkedWriter rows_;  // the MOTION rows
   const Skeleton<Scalar>& skeleton_;
   std::size_t frame_count_;
   std::size_t root_ = 0;
@@ -194,7 +204,8 @@ class BvhWriter {
   std::vector<std::vector<std::size_t>> children_;
   std::vector<Quaternion<Scalar>> global_;
   std::vector<Vector3> previous_;
-  std::string line_;
+  std::vector<char> row_;    // the frame's row being written
+  char* row_end_ = nullptr;  // its end so far
 };
 
 /// One pose for write_bvh.
