@@ -2,6 +2,7 @@
 //                      [--setup fused|K|KW|KWA] [--frame-ms 10] [--max-latency-ms 100] [--duration-s D]
 //                      [--out DIR] [--bind ADDR] [--wrist-watch SENSOR] [--arm-watch SENSOR]
 //                      [--dominant right|left] [--countdown-s 3] [--pose-s 2] [--no-calibration]
+//                      [--max-pose-spread-deg 10] [--kinect-latency off|MS]
 //
 // Live capture (docs/live-io.md): watch packets (the smartwatch UDP format,
 // adapters/udp_receiver.hpp) and Kinect v2 bodies (KinectV2-OSC,
@@ -35,6 +36,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -75,6 +77,8 @@ struct LiveCommandOptions {
   double countdown_s = 3;
   double pose_s = 2;
   bool no_calibration = false;
+  double max_pose_spread_deg = pipeline::pipeline_calibration_options().max_spread_deg;
+  std::string kinect_latency = "off";
   int view_port = -1;  ///< --view-port: serve the viewer (docs/viewer.md); -1: off
 };
 
@@ -82,6 +86,19 @@ const InputPosition command_line{"command line", std::nullopt, std::nullopt, std
 
 Nanoseconds from_ms(double ms) { return Nanoseconds(std::llround(ms * 1e6)); }
 double seconds_of(Nanoseconds t) { return static_cast<double>(t.count()) * 1e-9; }
+
+/// --kinect-latency: off or milliseconds, as replay's; the live pipeline
+/// cannot estimate it (replay the recording: it prints the estimate).
+Nanoseconds parse_kinect_latency(const std::string& text) {
+  if (text == "off") return Nanoseconds(0);
+  char* end = nullptr;
+  const double ms = std::strtod(text.c_str(), &end);
+  if (end == text.c_str() || *end != '\0' || !std::isfinite(ms) || std::abs(ms) > 1000)
+    throw InputError(command_line,
+                     "--kinect-latency: 'off' or milliseconds in [-1000, 1000], not '" + text +
+                         "' (live cannot estimate it: replay the recording, it prints the estimate)");
+  return from_ms(ms);
+}
 
 Setup parse_setup(const std::string& text) {
   for (const Setup s : {Setup::K, Setup::KW, Setup::KWA, Setup::fused})
@@ -374,6 +391,8 @@ void run(const LiveCommandOptions& options) {
   pipeline::LiveOptions live_options;
   live_options.frame = from_ms(options.frame_ms);
   live_options.max_latency = from_ms(options.max_latency_ms);
+  live_options.calibration.max_spread_deg = options.max_pose_spread_deg;
+  live_options.kinect_delay = parse_kinect_latency(options.kinect_latency);
   pipeline::LivePipeline live(live_options);
   const auto& setups = live_options.setups;
   const std::size_t chosen_index =
@@ -612,6 +631,16 @@ void register_live(CLI::App& app) {
   command->add_option("--pose-s", options->pose_s, "how long each calibration pose is held")
       ->capture_default_str();
   command->add_flag("--no-calibration", options->no_calibration, "skip the guided calibration poses");
+  command
+      ->add_option("--max-pose-spread-deg", options->max_pose_spread_deg,
+                   "alignment and default pose: refuse a window whose samples lie further from their mean")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  command
+      ->add_option(
+          "--kinect-latency", options->kinect_latency,
+          "the Kinect's delay after the watches, subtracted from every body time: off or milliseconds")
+      ->capture_default_str();
 #ifdef PRESENTPOSTURES_HAVE_LIVE_VIEW
   command
       ->add_option(

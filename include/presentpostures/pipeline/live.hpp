@@ -84,7 +84,24 @@ struct PresenterRule {
   /// runs again. set_presenter() overrides the rule.
 };
 
-/// Options with their defaults.
+/// The pose windows' limit of both pipelines (live and replay): 10 degrees,
+/// the largest angle from a sample to the window mean. Chosen from real
+/// recordings (tests/data; test_pose_limit, docs/calibration-fusion.md):
+/// poses held still by people spread up to 5.7 degrees (KERAAL Vicon arms
+/// in the exercise's holds, 1 s: 1.35-5.11; an Android phone held after a
+/// stroke, 1-1.9 s: 2.3-5.7), every window of real motion 20 or more
+/// (KERAAL arms 20.1-136, the phone drawing 34-44, CMU 79_32's writing arm
+/// 19.7-116).
+inline CalibrationOptionsd pipeline_calibration_options() {
+  CalibrationOptionsd options;
+  options.max_spread_deg = 10;
+  return options;
+}
+
+/// Options with their defaults. The live pipeline calibrates from the pose
+/// windows only: the replay's other limits (automatic calibration, the
+/// latency estimate, the heading cross-check) belong to steps it does not
+/// run; its Kinect delay is fixed (kinect_delay).
 struct LiveOptions {
   /// Grid period (eq. 5); frame k lies at k * frame on the common time scale.
   Nanoseconds frame = std::chrono::milliseconds(10);
@@ -119,8 +136,9 @@ struct LiveOptions {
   /// Watches send uint32 milliseconds: they wrap after 49.7 days.
   ClockOptions watch_clock{std::chrono::seconds(1), wrap_period_uint32_ms(), std::chrono::seconds(2), 1000.0};
   ClockOptions kinect_clock;
-  /// Calibration limits (max spread of a window, world_q_sensor of the alignment pose).
-  CalibrationOptionsd calibration;
+  /// Calibration limits: max spread of a pose window (default 10 degrees,
+  /// pipeline_calibration_options()), world_q_sensor of the alignment pose.
+  CalibrationOptionsd calibration = pipeline_calibration_options();
   /// A window with fewer samples than this is refused.
   std::size_t min_window_samples = 5;
   /// At most this many samples of a window are kept per watch (the rest are
