@@ -15,6 +15,9 @@
 //   event_utf8     one more event whose JSON holds the invalid UTF-8 byte 0xFF
 //   source_utf8    every watch's source address is "\xFF" (invalid UTF-8 in the stream header XML)
 //   truth_partial  simulation_truth without sensor_q_bone_wxyz and world_q_earth_at_zero_wxyz
+//   own_shapes     the board lists two shapes of its own besides the paper's four: own_square (the
+//                  large rectangle again, every large_rectangle window repeated for it) and
+//                  poster_ring (a 2.5 m circle, never drawn)
 // Exit status 0, or 1 with a message (an input it cannot read, an unknown mutation).
 
 #include <cstdio>
@@ -98,7 +101,27 @@ int main(int argc, char** argv) {
         writer.write_kinect(body);
       } else if (const auto* e = std::get_if<io::SessionEvent>(&record->data)) {
         json event = json::parse(e->json);
-        if (!event_done && mutate_event(event, mutation)) event_done = true;
+        if (mutation == "own_shapes") {
+          const std::string kind = event.value("event", "");
+          if (kind == "board" && event.contains("shapes")) {
+            for (json shape : event["shapes"])
+              if (shape.value("id", "") == "large_rectangle") {
+                shape["id"] = "own_square";
+                event["shapes"].push_back(shape);
+                break;
+              }
+            event["shapes"].push_back(
+                {{"id", "poster_ring"}, {"kind", "circle"}, {"size_m", 2.5}, {"board_centre", {3.0, -2.0}}});
+            event_done = true;
+          }
+          if (kind == "shape" && event.value("id", "") == "large_rectangle") {
+            json copy = event;
+            copy["id"] = "own_square";
+            writer.write_event(e->time, copy.dump());
+          }
+        } else if (!event_done && mutate_event(event, mutation)) {
+          event_done = true;
+        }
         writer.write_event(e->time, event.dump());
       }
     }

@@ -175,6 +175,130 @@ TEST_CASE("event fields of the wrong type or range name the event and the field"
   CHECK(events.count == 3);
 }
 
+TEST_CASE("a board's own shapes: any number, size and place, Table I by id", "[events][board]") {
+  // Seven shapes (the paper had four ids): the paper's large rectangle
+  // moved and enlarged, and six of the board's own names, listed out of
+  // the paper's order, from 1 cm to 3 m, anywhere on the board.
+  struct Listed {
+    const char* id;
+    const char* kind;
+    double size, x, y;
+  };
+  const Listed listed[] = {
+      {"title_frame", "rectangle", 3.0, 0.0, 2.0},     {"logo", "circle", 0.01, -4.0, -1.5},
+      {"large_rectangle", "rectangle", 1.5, 6.0, 0.5}, {"ring_2", "circle", 2.0, -2.5, 3.5},
+      {"tick", "rectangle", 0.02, 9.0, -3.0},          {"ring_1", "circle", 0.5, 1.0, -1.0},
+      {"panel", "rectangle", 0.75, -7.0, 0.0}};
+  nlohmann::json shapes = nlohmann::json::array();
+  for (const Listed& l : listed)
+    shapes.push_back({{"id", l.id}, {"kind", l.kind}, {"size_m", l.size}, {"board_centre", {l.x, l.y}}});
+  pipeline::SessionEvents events;
+  const auto read = [&](const nlohmann::json& e) {
+    pipeline::detail::read_event(events, event(e.dump()), "s.xdf");
+  };
+  read({{"event", "board"},
+        {"world_q_board_wxyz", {std::cos(0.3), 0, std::sin(0.3), 0}},
+        {"world_p_board", {0.5, 1.0, 2.0}},
+        {"shapes", shapes}});
+  CHECK(events.problems.empty());
+  REQUIRE(events.board);
+  REQUIRE(events.pattern);
+  REQUIRE(events.pattern->shapes.size() == std::size(listed));
+  for (std::size_t i = 0; i < std::size(listed); ++i) {
+    const auto& shape = events.pattern->shapes[i];
+    CHECK(events.shape_name(shape.id) == listed[i].id);
+    CHECK(&events.pattern->shape(shape.id) == &shape);  // found by id, not by the paper's index
+    CHECK(shape.size == listed[i].size);
+    CHECK(shape.board_centre == Eigen::Vector2d(listed[i].x, listed[i].y));
+    // Every outline point on the outline: a square's half side (max norm) or a circle's radius.
+    double worst = 0;
+    for (const auto& p : shape.board_points) {
+      const Eigen::Vector2d d = p - shape.board_centre;
+      const double r = shape.kind == ShapeKind::circle ? d.norm() : d.cwiseAbs().maxCoeff();
+      worst = std::max(worst, std::abs(r - shape.size / 2));
+    }
+    CHECK(worst < 1e-9);
+    CHECK(shape.board_points.size() >= 20);
+  }
+  CHECK(events.pattern->shapes[2].id == BoardShapeId::large_rectangle);  // a paper name keeps its id
+  CHECK(static_cast<std::size_t>(events.pattern->shapes[0].id) >= board_shape_count);
+
+  // Shape windows by name, one per listed shape (10 s apart), and one of a shape the board does not list.
+  for (std::size_t i = 0; i < std::size(listed); ++i)
+    read({{"event", "shape"},
+          {"id", listed[i].id},
+          {"begin_s", 10.0 * double(i)},
+          {"end_s", 10.0 * double(i) + 5}});
+  read({{"event", "shape"}, {"id", "not_on_the_board"}, {"begin_s", 100}, {"end_s", 101}});
+  REQUIRE(events.shape_windows.size() == std::size(listed) + 1);
+  const BoardShapeId unlisted = events.shape_windows.back().shape;
+  CHECK(events.shape_name(unlisted) == "not_on_the_board");
+  CHECK(std::none_of(events.pattern->shapes.begin(), events.pattern->shapes.end(),
+                     [&](const auto& s) { return s.id == unlisted; }));
+  events.shape_windows.pop_back();
+
+  // A trace drawn on each outline in its window, 3 cm off the board: fit and
+  // coverage 0 in the plane for every shape; a mix-up of ids would not be.
+  std::vector<Nanoseconds> times;
+  std::vector<Eigen::Vector3d> trace;
+  for (std::size_t i = 0; i < std::size(listed); ++i) {
+    const auto& points = events.pattern->shapes[i].board_points;
+    for (std::size_t k = 0; k < points.size(); ++k) {
+      times.push_back(std::chrono::seconds(10 * static_cast<long>(i)) +
+                      std::chrono::microseconds(static_cast<long>(4'000'000 * k / points.size())));
+      trace.push_back(events.board->world_from_board(points[k]) +
+                      0.03 * (events.board->world_q_board * Eigen::Vector3d::UnitZ()));
+    }
+  }
+  const auto metrics =
+      board_metrics_by_windows(times, trace, *events.board, *events.pattern, events.shape_windows);
+  REQUIRE(metrics.shapes.size() == std::size(listed));
+  CHECK(metrics.unassigned_points == 0);
+  for (const auto& entry : metrics.shapes) {
+    REQUIRE(entry.metrics);
+    CHECK(entry.trace_points == events.pattern->shape(entry.shape).board_points.size());
+    CHECK(entry.metrics->shape_fit.max < 1e-9);
+    CHECK(entry.metrics->shape_coverage.max < 1e-9);
+  }
+
+  // Past the caps, entries are reported and left out, never thrown or silently dropped.
+  nlohmann::json many = nlohmann::json::array();
+  for (std::size_t i = 0; i < pipeline::SessionEvents::max_board_shapes + 5; ++i)
+    many.push_back(
+        {{"id", "s" + std::to_string(i)}, {"kind", "circle"}, {"size_m", 0.01}, {"board_centre", {0, 0}}});
+  pipeline::SessionEvents crowded;
+  pipeline::detail::read_event(crowded,
+                               event(nlohmann::json{{"event", "board"},
+                                                    {"world_q_board_wxyz", {1, 0, 0, 0}},
+                                                    {"world_p_board", {0, 0, 0}},
+                                                    {"shapes", many}}
+                                         .dump()),
+                               "s.xdf");
+  REQUIRE(crowded.pattern);
+  CHECK(crowded.pattern->shapes.size() == pipeline::SessionEvents::max_board_shapes);
+  CHECK(crowded.problems.size() == 5);
+  nlohmann::json huge = nlohmann::json::array();
+  for (int i = 0; i < 30; ++i)  // 100 m squares: 100000 points each
+    huge.push_back({{"id", "wall" + std::to_string(i)},
+                    {"kind", "rectangle"},
+                    {"size_m", 100},
+                    {"board_centre", {0, 0}}});
+  pipeline::SessionEvents walls;
+  pipeline::detail::read_event(walls,
+                               event(nlohmann::json{{"event", "board"},
+                                                    {"world_q_board_wxyz", {1, 0, 0, 0}},
+                                                    {"world_p_board", {0, 0, 0}},
+                                                    {"shapes", huge}}
+                                         .dump()),
+                               "s.xdf");
+  REQUIRE(walls.pattern);
+  std::size_t points = 0;
+  for (const auto& shape : walls.pattern->shapes) points += shape.board_points.size();
+  CHECK(points <= pipeline::SessionEvents::max_board_points);
+  CHECK(walls.pattern->shapes.size() + walls.problems.size() == 30);
+  CHECK_FALSE(walls.problems.empty());
+}
+
 TEST_CASE("a gap of 1e6 frames costs O(1) memory and its frames equal the batch resampler's", "[resample]") {
   const Quaterniond a = Quaterniond::Identity();
   const Quaterniond b(Eigen::AngleAxisd(1.0, Eigen::Vector3d::UnitZ()));

@@ -581,8 +581,24 @@ void run(const ReplayCommandOptions& options) {
     for (std::size_t s = 0; s < setups.size(); ++s) {
       nlohmann::json entry = nlohmann::json::object();
       for (const auto& [shape, value] : replay.table()[s]) {
-        if (shape != BoardShapeId::large_rectangle && shape != BoardShapeId::large_circle) continue;
-        const std::string name = shape == BoardShapeId::large_rectangle ? "rectangle" : "circle";
+        // The paper's large rectangle and circle, and every shape of the board's own (by its id);
+        // the paper's small shapes are in report.json's table1_shapes.
+        const bool own = static_cast<std::size_t>(shape) >= board_shape_count;
+        if (!own && shape != BoardShapeId::large_rectangle && shape != BoardShapeId::large_circle) continue;
+        const std::string name = own ? io::printable_excerpt(replay.events().shape_name(shape))
+                                 : shape == BoardShapeId::large_rectangle ? "rectangle"
+                                                                          : "circle";
+        if (own) {
+          if (value.metrics)
+            std::printf("%-6s %-10s %9.2f %9.2f %13.2f %13.2f %8zu\n", to_string(setups[s]), name.c_str(),
+                        100 * value.metrics->shape_fit.mean, 100 * value.metrics->shape_fit.std_dev,
+                        100 * value.metrics->shape_coverage.mean, 100 * value.metrics->shape_coverage.std_dev,
+                        value.trace_points);
+          else
+            std::printf("%-6s %-10s no trace points in the shape's windows\n", to_string(setups[s]),
+                        name.c_str());
+          continue;
+        }
         if (!value.metrics) {
           entry[name] = {{"trace_points", value.trace_points}};
           std::printf("%-6s %-10s no trace points in the shape's windows\n", to_string(setups[s]),
@@ -616,7 +632,7 @@ void run(const ReplayCommandOptions& options) {
                     {"fit_p95_cm", 100 * value.metrics->shape_fit.p95},
                     {"coverage_mean_cm", 100 * value.metrics->shape_coverage.mean},
                     {"coverage_std_cm", 100 * value.metrics->shape_coverage.std_dev}});
-        entry[to_string(shape)] = e;
+        entry[replay.events().shape_name(shape)] = e;
       }
       all_shapes[to_string(setups[s])] = entry;
     }

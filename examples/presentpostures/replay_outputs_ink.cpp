@@ -57,7 +57,7 @@ nlohmann::json table_json(const pipeline::Replay& replay, const std::vector<Setu
       if (!value.metrics) continue;
       const auto& m = *value.metrics;
       rows.push_back({{"setup", to_string(setups[s])},
-                      {"shape", to_string(shape)},
+                      {"shape", replay.events().shape_name(shape)},
                       {"fit_mean_cm", round_to(100 * m.shape_fit.mean, 0.01)},
                       {"fit_std_cm", round_to(100 * m.shape_fit.std_dev, 0.01)},
                       {"coverage_mean_cm", round_to(100 * m.shape_coverage.mean, 0.01)},
@@ -121,9 +121,10 @@ nlohmann::json ink_measures(const pipeline::Replay& replay, const std::vector<Na
     nlohmann::json shapes = nlohmann::json::object();
     for (const auto& entry : metrics.shapes)
       if (entry.metrics)
-        shapes[to_string(entry.shape)] = {{"fit_mean_cm", 100 * entry.metrics->shape_fit.mean},
-                                          {"coverage_mean_cm", 100 * entry.metrics->shape_coverage.mean},
-                                          {"points", entry.trace_points}};
+        shapes[events.shape_name(entry.shape)] = {
+            {"fit_mean_cm", 100 * entry.metrics->shape_fit.mean},
+            {"coverage_mean_cm", 100 * entry.metrics->shape_coverage.mean},
+            {"points", entry.trace_points}};
     ink["shapes"] = shapes;
   }
   return ink;

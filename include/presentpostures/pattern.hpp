@@ -21,6 +21,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <limits>
 #include <optional>
 #include <presentpostures/error.hpp>
@@ -124,8 +125,12 @@ std::vector<Point2<Scalar>> shape_outline(ShapeKind kind, Scalar size, Scalar sp
 // ---------------------------------------------------------------------------
 // The paper's board pattern (Fig. 4)
 
-enum class BoardShapeId { large_rectangle, large_circle, small_rectangle, small_circle };
+/// A shape's id: the paper's four, and past them any other shape a board
+/// lists (pipeline::SessionEvents numbers the names a session uses from
+/// board_shape_count on, in order of first use, and keeps the names).
+enum class BoardShapeId : std::uint32_t { large_rectangle, large_circle, small_rectangle, small_circle };
 
+/// The paper's shape ids (the named BoardShapeId values).
 inline constexpr std::size_t board_shape_count = 4;
 
 inline const char* to_string(BoardShapeId id) {
@@ -135,7 +140,7 @@ inline const char* to_string(BoardShapeId id) {
     case BoardShapeId::small_rectangle: return "small_rectangle";
     case BoardShapeId::small_circle: return "small_circle";
   }
-  return "unknown";
+  return "unknown";  // a board's own shape: its name is SessionEvents::shape_name
 }
 
 template <class Scalar>
@@ -149,9 +154,15 @@ struct BoardShape {
 
 template <class Scalar>
 struct BoardPattern {
-  std::vector<BoardShape<Scalar>> shapes;  ///< indexed by BoardShapeId
+  std::vector<BoardShape<Scalar>> shapes;  ///< any number, each id once, in the board's order
 
-  const BoardShape<Scalar>& shape(BoardShapeId id) const { return shapes.at(static_cast<std::size_t>(id)); }
+  /// The shape with this id; it must be in the pattern.
+  const BoardShape<Scalar>& shape(BoardShapeId id) const {
+    for (const auto& s : shapes)
+      if (s.id == id) return s;
+    PRESENTPOSTURES_ASSERT(false, "BoardPattern::shape: shape not in the pattern");
+    return shapes.front();
+  }
 };
 
 /// The paper's pattern: a large (0.5 m) and a small (0.1 m) square and

@@ -84,7 +84,7 @@ presentpostures_add_cli_test(cli_simulate_wobbly
 set_tests_properties(cli_simulate_wobbly PROPERTIES FIXTURES_SETUP cli_wobbly)
 presentpostures_add_cli_test(cli_replay_strict
   "replay|${CMAKE_CURRENT_BINARY_DIR}/wobbly.xdf|--setup|KW|--strict|--out|${CMAKE_CURRENT_BINARY_DIR}/wobbly_replay"
-  EXPECT_RC=1 "EXPECT_STDERR=refused: 192.168.0.105-0 bone_offset: .*limit 5.*setup KW has no trace")
+  EXPECT_RC=1 "EXPECT_STDERR=refused: 192.168.0.105-0 bone_offset: .*limit 10.*setup KW has no trace")
 presentpostures_add_cli_test(cli_replay_strict_lenient
   "replay|${CMAKE_CURRENT_BINARY_DIR}/wobbly.xdf|--setup|KW|--strict|--max-pose-spread-deg|30|--out|${CMAKE_CURRENT_BINARY_DIR}/wobbly_lenient"
   "EXPECT_STDOUT=Table I.*KW +rectangle")

@@ -193,6 +193,15 @@ sessions)
   grep -q '^Table I: not computed: the session.s Kinect body has no tracked joint' "$work/out" ||
     fail "untracked session: $(head -3 "$work/out")"
   grep -q '"table1": null' "$work/out_untracked/report.json" || fail "untracked: report.json has a table1"
+  # Issue 20: a board of six shapes, two of its own: Table I for each by its id; own_square (the large
+  # rectangle under another id, the same windows) gives the large rectangle's numbers.
+  run_mutated own_shapes 0 ''
+  rect=$(grep -E '^K +rectangle ' "$work/out" | awk '{print $3, $4, $5, $6, $7}')
+  own=$(grep -E '^K +own_square ' "$work/out" | awk '{print $3, $4, $5, $6, $7}')
+  [ -n "$rect" ] && [ "$rect" = "$own" ] || fail "own_shapes: rectangle '$rect', own_square '$own': $(head -8 "$work/out")"
+  grep -Eq "^K +poster_ring +no trace points in the shape's windows" "$work/out" ||
+    fail "own_shapes: no poster_ring row: $(head -8 "$work/out")"
+  grep -q '"own_square"' "$work/out_own_shapes/report.json" || fail "own_shapes: report.json table1_shapes lacks own_square"
   ;;
 *)
   echo "usage: hostile.sh CLI DATA_DIR BUNDLED_SESSION MUTATE_HELPER files|options|outputs|sessions" >&2

@@ -82,19 +82,6 @@ inline AutoCalibrationOptionsd kinect_auto_calibration_options() {
   return options;
 }
 
-/// The pose windows' limit in a replay: 5 degrees (largest sample from the
-/// window mean). Chosen from measured windows of 1.9 s (the default pose
-/// window): every window of real motion in tests/data (KERAAL Vicon
-/// forearms and arms 21-180, CMU 79_32 arms 5.9-133, an Android phone
-/// drawing 5.1-47 degrees) lies above it; a simulated presenter's sway and
-/// tremor (1.5 + 0.3 degrees peak per axis) with 0.3 degrees of sensor
-/// noise gives 1.5-3.5 below it (docs/calibration-fusion.md).
-inline CalibrationOptionsd replay_calibration_options() {
-  CalibrationOptionsd options;
-  options.max_spread_deg = 5;
-  return options;
-}
-
 /// Options with their defaults.
 struct ReplayOptions {
   std::vector<Setup> setups{Setup::K, Setup::KW, Setup::KWA};
@@ -110,7 +97,7 @@ struct ReplayOptions {
   /// leaves once every channel is this far past it (LiveOptions::min_latency).
   Nanoseconds reorder_horizon = std::chrono::milliseconds(500);
   std::size_t bone_length_frames = 3000;  ///< tracked presenter frames used for bone lengths
-  CalibrationOptionsd calibration = replay_calibration_options();
+  CalibrationOptionsd calibration = pipeline_calibration_options();  ///< live.hpp: 10 degrees, measured
   CalibrationMode calibration_mode = CalibrationMode::poses_if_present;
   /// Automatic calibration pairs each watch with the presenter's Kinect bone
   /// (both joints Tracked) in this first part of the session...
@@ -790,7 +777,8 @@ class Replay {
       }
       for (const auto& [shape, count] : unlisted)
         diagnose("board", "shape", "refused", static_cast<double>(count), NAN,
-                 std::to_string(count) + " shape windows of '" + to_string(shape) +
+                 std::to_string(count) + " shape windows of '" +
+                     io::printable_excerpt(events_.shape_name(shape)) +
                      "', a shape the board event does not list, are left out of Table I");
       in_shape.resize(shapes.size());
     }

@@ -46,6 +46,35 @@ struct SessionEvents {
   std::optional<nlohmann::json> simulation_truth;
   std::vector<std::string> problems;  ///< events (or parts) that could not be used, and why
   std::size_t count = 0;
+  /// Shape names by BoardShapeId: the paper's four, then every other name a
+  /// board or shape event uses, in order of first use.
+  std::vector<std::string> shape_names{
+      to_string(BoardShapeId::large_rectangle), to_string(BoardShapeId::large_circle),
+      to_string(BoardShapeId::small_rectangle), to_string(BoardShapeId::small_circle)};
+
+  /// A board lists at most this many shapes with at most max_board_points
+  /// outline points in all (each indexed for Table I); past either, entries
+  /// are reported and left out. A session names at most max_shape_names.
+  static constexpr std::size_t max_board_shapes = 1000;
+  static constexpr std::size_t max_board_points = 2'000'000;
+  static constexpr std::size_t max_shape_names = 4 * max_board_shapes;
+
+  /// The id of a shape name (a new name gets the next id); nullopt for an
+  /// empty name or one past max_shape_names.
+  std::optional<BoardShapeId> shape_id(const std::string& name) {
+    if (name.empty()) return std::nullopt;
+    const auto it = std::find(shape_names.begin(), shape_names.end(), name);
+    if (it != shape_names.end()) return static_cast<BoardShapeId>(it - shape_names.begin());
+    if (shape_names.size() >= max_shape_names) return std::nullopt;
+    shape_names.push_back(name);
+    return static_cast<BoardShapeId>(shape_names.size() - 1);
+  }
+  /// The name of a shape id (shape_id's inverse).
+  const std::string& shape_name(BoardShapeId id) const {
+    PRESENTPOSTURES_ASSERT(static_cast<std::size_t>(id) < shape_names.size(),
+                           "SessionEvents: unknown shape id");
+    return shape_names[static_cast<std::size_t>(id)];
+  }
 };
 
 namespace detail {
@@ -58,25 +87,21 @@ inline std::optional<Quaterniond> json_wxyz(const nlohmann::json& value) {
                                    value[3].get<double>()));
 }
 
-inline std::optional<BoardShapeId> shape_from_string(const std::string& text) {
-  for (std::size_t i = 0; i < board_shape_count; ++i)
-    if (text == to_string(static_cast<BoardShapeId>(i))) return static_cast<BoardShapeId>(i);
-  return std::nullopt;
-}
-
-/// The board event's `shapes` list: rectangles and circles of any size and
-/// place, each with one of the four shape ids (the shape events name them).
-/// Entries that cannot be used go to `problems` and are left out.
+/// The board event's `shapes` list: any number of rectangles and circles of
+/// any size and place, each with its own id (a name; the shape events name
+/// them, events.shape_id numbers them). Entries that cannot be used go to
+/// events.problems and are left out.
 inline std::optional<BoardPattern<double>> board_pattern_from_json(const nlohmann::json& shapes,
-                                                                   std::vector<std::string>& problems) {
+                                                                   SessionEvents& events) {
+  auto& problems = events.problems;
   BoardPattern<double> pattern;
+  std::size_t points = 0;
   for (const auto& entry : shapes) {
     // A field of the wrong type makes the entry unusable (reported below), never an exception.
     const auto field = [&](const char* key) {
       return entry.is_object() && entry.contains(key) ? entry[key] : nlohmann::json();
     };
     const std::string id_text = field("id").is_string() ? field("id").get<std::string>() : "";
-    const auto id = shape_from_string(id_text);
     const std::string kind = field("kind").is_string() ? field("kind").get<std::string>() : "";
     const nlohmann::json size = field("size_m");
     const nlohmann::json centre = field("board_centre");
@@ -85,10 +110,16 @@ inline std::optional<BoardPattern<double>> board_pattern_from_json(const nlohman
                            std::isfinite(centre[1].get<double>());
     const bool size_ok = size.is_number() && std::isfinite(size.get<double>()) && size.get<double>() > 0 &&
                          size.get<double>() <= 100;
-    if (!id || (kind != "rectangle" && kind != "circle") || !size_ok || !centre_ok) {
-      problems.push_back("board: shape '" + id_text +
-                         "' left out: needs an id of the four shape ids, kind rectangle or circle, size_m in "
+    if (id_text.empty() || (kind != "rectangle" && kind != "circle") || !size_ok || !centre_ok) {
+      problems.push_back("board: shape '" + io::printable_excerpt(id_text) +
+                         "' left out: needs an id (a non-empty string), kind rectangle or circle, size_m in "
                          "(0, 100] and board_centre [x, y]");
+      continue;
+    }
+    const auto id = events.shape_id(id_text);
+    if (!id || pattern.shapes.size() >= SessionEvents::max_board_shapes) {
+      problems.push_back("board: shape '" + io::printable_excerpt(id_text) + "' left out: more than " +
+                         std::to_string(SessionEvents::max_board_shapes) + " shapes");
       continue;
     }
     if (std::any_of(pattern.shapes.begin(), pattern.shapes.end(),
@@ -104,6 +135,14 @@ inline std::optional<BoardPattern<double>> board_pattern_from_json(const nlohman
     // 1 mm spacing as the paper pattern, at most 100000 points per outline.
     const double spacing = std::max(0.001, 4 * shape.size / 100000);
     shape.board_points = shape_outline(shape.kind, shape.size, spacing);
+    points += shape.board_points.size();
+    if (points > SessionEvents::max_board_points) {
+      problems.push_back("board: shape '" + io::printable_excerpt(id_text) +
+                         "' left out: the outlines pass " + std::to_string(SessionEvents::max_board_points) +
+                         " points in all");
+      points -= shape.board_points.size();
+      continue;
+    }
     for (auto& point : shape.board_points) point += shape.board_centre;
     pattern.shapes.push_back(std::move(shape));
   }
@@ -210,7 +249,7 @@ inline void read_event(SessionEvents& events, const io::SessionEvent& event, con
     events.pattern.reset();
     const std::string pattern = fields.string("pattern", "");  // type-checked even where shapes decide
     if (fields.has("shapes") && fields.at("shapes").is_array() && !fields.at("shapes").empty())
-      events.pattern = board_pattern_from_json(fields.at("shapes"), events.problems);
+      events.pattern = board_pattern_from_json(fields.at("shapes"), events);
     else if (pattern == "paper")
       events.pattern = paper_board_pattern<double>(0.001);
     else
@@ -242,10 +281,15 @@ inline void read_event(SessionEvents& events, const io::SessionEvent& event, con
       events.has_world_q_rest_pose = true;
     }
   } else if (kind == "shape") {
-    const auto id = shape_from_string(fields.string("id", ""));
-    if (!id) fields.fail("id", "unknown shape id");
+    const std::string name = fields.string("id", "");
+    if (name.empty()) fields.fail("id", "'shape' needs it (a non-empty string)");
     const Window w = window();
-    events.shape_windows.push_back({*id, w.begin, w.end});
+    if (const auto id = events.shape_id(name))
+      events.shape_windows.push_back({*id, w.begin, w.end});
+    else
+      events.problems.push_back("shape: '" + io::printable_excerpt(name) + "' left out: more than " +
+                                std::to_string(SessionEvents::max_shape_names) +
+                                " shape names in the session");
   } else if (kind == "simulation_truth") {
     events.simulation_truth = json;
   }
