@@ -295,8 +295,9 @@ TEST_CASE("the presenter: the first body tracked long enough, nearest first, kep
 
 TEST_CASE("calibration state machine: results, refusals and recalibration, reported as they happen",
           "[live][calibration]") {
-  // Watch a (wrist) holds q1 in [1, 2] s, turns 20 deg/s in [3, 4], holds q2 in [5, 6]
-  // and q3 in [7, 8], is silent in [11, 12]; watch b (no role) starts at 2.5 s.
+  // Watch a (wrist) holds q1 in [1, 2] s, turns 40 deg/s in [3, 4] (a spread of 20 degrees, twice
+  // the default limit), holds q2 in [5, 6] and q3 in [7, 8], is silent in [11, 12]; watch b (no
+  // role) starts at 2.5 s.
   const Quaterniond q1(Eigen::AngleAxisd(0.4, Eigen::Vector3d(1, 2, 3).normalized()));
   const Quaterniond q2(Eigen::AngleAxisd(1.1, Eigen::Vector3d(-1, 0.5, 0.2).normalized()));
   const Quaterniond q3(Eigen::AngleAxisd(2.0, Eigen::Vector3d(0.2, 1, -0.4).normalized()));
@@ -304,7 +305,7 @@ TEST_CASE("calibration state machine: results, refusals and recalibration, repor
     const double s = static_cast<double>(t.count()) * 1e-9;
     if (s < 2.5) return q1;
     if (s < 4.5)
-      return Quaterniond(Eigen::AngleAxisd(20 * pi / 180 * (s - 2.5), Eigen::Vector3d::UnitZ())) * q1;
+      return Quaterniond(Eigen::AngleAxisd(40 * pi / 180 * (s - 2.5), Eigen::Vector3d::UnitZ())) * q1;
     if (s < 6.5) return q2;
     return q3;
   };
