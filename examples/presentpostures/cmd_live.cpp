@@ -363,6 +363,7 @@ nlohmann::json receiver_counts(const adapters::UdpReceiver& watches,
 
 void run(const LiveCommandOptions& options) {
   const Setup chosen = parse_setup(options.setup);
+  const Nanoseconds kinect_delay = parse_kinect_latency(options.kinect_latency);
   if (!(options.frame_ms >= 1 && options.frame_ms <= 1000))
     throw InputError(command_line, "--frame-ms: 1 to 1000");
   if (!(options.max_latency_ms >= 0 && options.max_latency_ms <= 10000))
@@ -392,7 +393,7 @@ void run(const LiveCommandOptions& options) {
   live_options.frame = from_ms(options.frame_ms);
   live_options.max_latency = from_ms(options.max_latency_ms);
   live_options.calibration.max_spread_deg = options.max_pose_spread_deg;
-  live_options.kinect_delay = parse_kinect_latency(options.kinect_latency);
+  live_options.kinect_delay = kinect_delay;
   pipeline::LivePipeline live(live_options);
   const auto& setups = live_options.setups;
   const std::size_t chosen_index =

@@ -116,6 +116,9 @@ if(TARGET presentpostures_osc)
     EXPECT_RC=2 "EXPECT_STDERR=bad_number.csv:1")
   presentpostures_add_cli_test(cli_live_bad_setup "live|--setup|KWAX|--watch-port|0|--kinect-port|0"
     EXPECT_RC=2 "EXPECT_STDERR=--setup: expected K, KW, KWA or fused, got 'KWAX'")
+  presentpostures_add_cli_test(cli_live_kinect_latency_auto
+    "live|--kinect-latency|auto|--watch-port|0|--kinect-port|0"
+    EXPECT_RC=2 "EXPECT_STDERR=--kinect-latency: 'off' or milliseconds in .*live cannot estimate it")
   presentpostures_add_cli_test(cli_live_bad_vmc "live|--vmc|nowhere|--watch-port|0|--kinect-port|0"
     EXPECT_RC=2 "EXPECT_STDERR=--vmc: expected IPv4ADDR:PORT, got 'nowhere'")
 endif()
