@@ -63,8 +63,6 @@
 /// Cost. The pair step is O(m^2) over m <= max_pair_samples evenly spaced
 /// samples; the other steps are O(n) per iteration.
 
-#include <Eigen/Eigenvalues>
-#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
@@ -72,6 +70,7 @@
 #include <limits>
 #include <optional>
 #include <presentpostures/calibration.hpp>
+#include <presentpostures/detail/symmetric_eigen.hpp>
 #include <presentpostures/error.hpp>
 #include <presentpostures/quaternion.hpp>
 #include <string>
@@ -253,21 +252,111 @@ CalibrationResidual<Scalar> residual_of(const AutoCalibrationSamples<Scalar>& sa
   return result;
 }
 
-/// The rotation R maximising trace(R^T H) (Wahba's problem by SVD, det +1).
+/// The rotation R maximising trace(R^T H), H = sum w s b^T (Wahba's problem), as a unit
+/// quaternion: Horn's (1987) eigenvector of the largest eigenvalue of a symmetric 4x4 matrix
+/// built from H. It equals the SVD solution with det +1 enforced (tested against it), and it
+/// reuses the 4x4 solver of average_orientations instead of compiling Eigen's JacobiSVD.
 template <class Scalar>
-Eigen::Matrix<Scalar, 3, 3> nearest_rotation(const Eigen::Matrix<Scalar, 3, 3>& correlation) {
-  const Eigen::JacobiSVD<Eigen::Matrix<Scalar, 3, 3>> svd(correlation,
-                                                          Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix<Scalar, 3, 3> reflection = Eigen::Matrix<Scalar, 3, 3>::Identity();
-  if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < Scalar(0)) reflection(2, 2) = Scalar(-1);
-  return svd.matrixU() * reflection * svd.matrixV().transpose();
+Quaternion<Scalar> nearest_rotation(const Eigen::Matrix<Scalar, 3, 3>& correlation) {
+  // Horn's S = sum b s^T = H^T, so S_xy = H(y, x).
+  const auto s = [&](int row, int col) { return correlation(col, row); };
+  Eigen::Matrix<Scalar, 4, 4> horn;
+  horn(0, 0) = s(0, 0) + s(1, 1) + s(2, 2);
+  horn(0, 1) = s(1, 2) - s(2, 1);
+  horn(0, 2) = s(2, 0) - s(0, 2);
+  horn(0, 3) = s(0, 1) - s(1, 0);
+  horn(1, 1) = s(0, 0) - s(1, 1) - s(2, 2);
+  horn(1, 2) = s(0, 1) + s(1, 0);
+  horn(1, 3) = s(2, 0) + s(0, 2);
+  horn(2, 2) = -s(0, 0) + s(1, 1) - s(2, 2);
+  horn(2, 3) = s(1, 2) + s(2, 1);
+  horn(3, 3) = -s(0, 0) - s(1, 1) + s(2, 2);
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < i; ++j) horn(i, j) = horn(j, i);
+  const auto eigen = symmetric_eigen<Scalar, 4>(horn);  // ascending: column 3 is the largest
+  const Eigen::Matrix<Scalar, 4, 4>& v = eigen.vectors;
+  return Quaternion<Scalar>(v(0, 3), v(1, 3), v(2, 3), v(3, 3)).normalized();
 }
 
 template <class Scalar>
-Eigen::Matrix<Scalar, 3, 3> skew(const Vector3<Scalar>& v) {
-  Eigen::Matrix<Scalar, 3, 3> m;
+using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
+
+template <class Scalar>
+Matrix3<Scalar> skew(const Vector3<Scalar>& v) {
+  Matrix3<Scalar> m;
   m << Scalar(0), -v.z(), v.y(), v.z(), Scalar(0), -v.x(), -v.y(), v.x(), Scalar(0);
   return m;
+}
+
+// The solvers' small products are written as loops over coefficients. Each Eigen
+// expression (every combination of products, blocks and scalar factors) is a template
+// instantiation of its own, and the solvers' dozens of them cost seconds of compile time
+// in every translation unit (docs/build.md, "Compile time"); these few functions are
+// instantiated once per Scalar.
+
+/// m v
+template <class Scalar>
+Vector3<Scalar> times(const Matrix3<Scalar>& m, const Vector3<Scalar>& v) {
+  Vector3<Scalar> result;
+  for (int i = 0; i < 3; ++i) result(i) = m(i, 0) * v(0) + m(i, 1) * v(1) + m(i, 2) * v(2);
+  return result;
+}
+
+/// m^T v
+template <class Scalar>
+Vector3<Scalar> transpose_times(const Matrix3<Scalar>& m, const Vector3<Scalar>& v) {
+  Vector3<Scalar> result;
+  for (int i = 0; i < 3; ++i) result(i) = m(0, i) * v(0) + m(1, i) * v(1) + m(2, i) * v(2);
+  return result;
+}
+
+/// a b
+template <class Scalar>
+Matrix3<Scalar> times(const Matrix3<Scalar>& a, const Matrix3<Scalar>& b) {
+  Matrix3<Scalar> result;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) result(i, j) = a(i, 0) * b(0, j) + a(i, 1) * b(1, j) + a(i, 2) * b(2, j);
+  return result;
+}
+
+/// m += w a b^T
+template <class Scalar>
+void add_outer(Matrix3<Scalar>& m, Scalar w, const Vector3<Scalar>& a, const Vector3<Scalar>& b) {
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) m(i, j) += w * a(i) * b(j);
+}
+
+/// |a - b|^2
+template <class Scalar>
+Scalar squared_distance(const Vector3<Scalar>& a, const Vector3<Scalar>& b) {
+  const Scalar x = a(0) - b(0), y = a(1) - b(1), z = a(2) - b(2);
+  return x * x + y * y + z * z;
+}
+
+/// normal += w J^T J and gradient += w J^T r for the Gauss-Newton normal equations.
+template <class Scalar, int N>
+void add_normal_equations(Eigen::Matrix<Scalar, N, N>& normal, Eigen::Matrix<Scalar, N, 1>& gradient,
+                          Scalar w, const Eigen::Matrix<Scalar, 3, N>& jacobian, const Vector3<Scalar>& r) {
+  for (int i = 0; i < N; ++i) {
+    for (int j = 0; j < N; ++j)
+      normal(i, j) += w * (jacobian(0, i) * jacobian(0, j) + jacobian(1, i) * jacobian(1, j) +
+                           jacobian(2, i) * jacobian(2, j));
+    gradient(i) += w * (jacobian(0, i) * r(0) + jacobian(1, i) * r(1) + jacobian(2, i) * r(2));
+  }
+}
+
+/// Components first..first+2 of v.
+template <class Scalar, int N>
+Vector3<Scalar> part3(const Eigen::Matrix<Scalar, N, 1>& v, int first) {
+  return Vector3<Scalar>(v(first), v(first + 1), v(first + 2));
+}
+
+/// |v|
+template <class Scalar, int N>
+Scalar vector_norm(const Eigen::Matrix<Scalar, N, 1>& v) {
+  Scalar squared = 0;
+  for (int i = 0; i < N; ++i) squared += v(i) * v(i);
+  return std::sqrt(squared);
 }
 
 /// x with normal * x = rhs for a symmetric positive definite `normal` (the
@@ -353,9 +442,8 @@ void solve_whole_orientation(const AutoCalibrationSamples<Scalar>& samples,
                              const Eigen::Matrix<Scalar, 3, 3>& correlation,
                              AutoCalibrationQuality<Scalar>& quality, Quaternion<Scalar>& world_q_earth,
                              Quaternion<Scalar>& sensor_q_bone) {
-  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
   const std::size_t n = samples.weight.size();
-  sensor_q_bone = Quaternion<Scalar>(nearest_rotation(correlation)).normalized();
+  sensor_q_bone = nearest_rotation(correlation);
 
   // Step 2: X_i = A_i Y^-1 B_i^-1, averaged.
   std::vector<Quaternion<Scalar>> world_q_earth_samples(n);
@@ -367,7 +455,8 @@ void solve_whole_orientation(const AutoCalibrationSamples<Scalar>& samples,
   world_q_earth = average->mean;
   quality.initial = residual_of<Scalar>(samples, world_q_earth, sensor_q_bone, nullptr);
 
-  // Step 3: Gauss-Newton, residual e_i = log(A_i^-1 X B_i Y), J_i = [R(A_i)^T, I].
+  // Step 3: Gauss-Newton, residual e_i = log(A_i^-1 X B_i Y), J_i = [R(A_i)^T, I]: the normal
+  // matrix is [sum w I, sum w R(A_i); sum w R(A_i)^T, sum w I].
   const auto cost_of = [&](const Quaternion<Scalar>& x, const Quaternion<Scalar>& y) {
     Scalar cost = 0;
     for (std::size_t i = 0; i < n; ++i)
@@ -382,32 +471,34 @@ void solve_whole_orientation(const AutoCalibrationSamples<Scalar>& samples,
     Eigen::Matrix<Scalar, 6, 1> gradient = Eigen::Matrix<Scalar, 6, 1>::Zero();
     for (std::size_t i = 0; i < n; ++i) {
       const Scalar w = samples.weight[i];
-      const Matrix3 world_r_bone = samples.world_q_bone[i].toRotationMatrix();
+      const Matrix3<Scalar> world_r_bone = samples.world_q_bone[i].toRotationMatrix();
       const Vector3<Scalar> e = rotation_vector(Quaternion<Scalar>(
           samples.world_q_bone[i].conjugate() * world_q_earth * samples.earth_q_sensor[i] * sensor_q_bone));
-      normal.template topLeftCorner<3, 3>().diagonal().array() += w;
-      normal.template topRightCorner<3, 3>() += w * world_r_bone;
-      normal.template bottomRightCorner<3, 3>().diagonal().array() += w;
-      gradient.template head<3>() += w * (world_r_bone * e);
-      gradient.template tail<3>() += w * e;
+      const Vector3<Scalar> rotated_e = times(world_r_bone, e);
+      for (int k = 0; k < 3; ++k) {
+        normal(k, k) += w;
+        normal(k + 3, k + 3) += w;
+        for (int j = 0; j < 3; ++j) normal(k, j + 3) += w * world_r_bone(k, j);
+        gradient(k) += w * rotated_e(k);
+        gradient(k + 3) += w * e(k);
+      }
     }
-    normal.template bottomLeftCorner<3, 3>() = normal.template topRightCorner<3, 3>().transpose();
+    for (int k = 0; k < 3; ++k)
+      for (int j = 0; j < 3; ++j) normal(j + 3, k) = normal(k, j + 3);
     const auto solved = solve_positive_definite<Scalar, 6>(normal, gradient);
     if (!solved) break;
     const Eigen::Matrix<Scalar, 6, 1> step = -*solved;
     const Quaternion<Scalar> next_x =
-        Quaternion<Scalar>(rotation_from_vector<Scalar>(step.template head<3>()) * world_q_earth)
-            .normalized();
+        Quaternion<Scalar>(rotation_from_vector<Scalar>(part3(step, 0)) * world_q_earth).normalized();
     const Quaternion<Scalar> next_y =
-        Quaternion<Scalar>(sensor_q_bone * rotation_from_vector<Scalar>(step.template tail<3>()))
-            .normalized();
+        Quaternion<Scalar>(sensor_q_bone * rotation_from_vector<Scalar>(part3(step, 3))).normalized();
     const Scalar next_cost = cost_of(next_x, next_y);
     if (!(next_cost <= cost)) break;
     world_q_earth = next_x;
     sensor_q_bone = next_y;
     cost = next_cost;
     ++quality.iterations;
-    if (step.norm() < options.step_tolerance) break;
+    if (vector_norm(step) < options.step_tolerance) break;
   }
 }
 
@@ -423,7 +514,7 @@ void solve_bone_axis(const AutoCalibrationSamples<Scalar>& samples,
                      const AutoCalibrationOptions<Scalar>& options, const Vector3<Scalar>& axis,
                      AutoCalibrationQuality<Scalar>& quality, Quaternion<Scalar>& world_q_earth,
                      Quaternion<Scalar>& sensor_q_bone) {
-  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
+  using Matrix3 = detail::Matrix3<Scalar>;
   const std::size_t n = samples.weight.size();
   std::vector<Vector3<Scalar>> world_axis(n);
   std::vector<Matrix3> earth_r_sensor(n);
@@ -434,8 +525,8 @@ void solve_bone_axis(const AutoCalibrationSamples<Scalar>& samples,
   const auto cost_of = [&](const Matrix3& world_r_earth, const Vector3<Scalar>& sensor_axis) {
     Scalar cost = 0;
     for (std::size_t i = 0; i < n; ++i)
-      cost +=
-          samples.weight[i] * (world_axis[i] - world_r_earth * earth_r_sensor[i] * sensor_axis).squaredNorm();
+      cost += samples.weight[i] *
+              squared_distance(world_axis[i], times(times(world_r_earth, earth_r_sensor[i]), sensor_axis));
     return cost;
   };
 
@@ -449,15 +540,17 @@ void solve_bone_axis(const AutoCalibrationSamples<Scalar>& samples,
     for (std::size_t iteration = 0; iteration < options.max_iterations; ++iteration) {
       Matrix3 correlation = Matrix3::Zero();
       for (std::size_t i = 0; i < n; ++i)
-        correlation.noalias() += samples.weight[i] * world_axis[i] * (earth_r_sensor[i] * u).transpose();
-      x = nearest_rotation(correlation);
+        add_outer(correlation, samples.weight[i], world_axis[i], times(earth_r_sensor[i], u));
+      x = nearest_rotation(correlation).toRotationMatrix();
       Vector3<Scalar> sum = Vector3<Scalar>::Zero();
-      for (std::size_t i = 0; i < n; ++i)
-        sum.noalias() +=
-            samples.weight[i] * (earth_r_sensor[i].transpose() * (x.transpose() * world_axis[i]));
+      for (std::size_t i = 0; i < n; ++i) {
+        const Vector3<Scalar> sensor_side =
+            transpose_times(earth_r_sensor[i], transpose_times(x, world_axis[i]));
+        for (int k = 0; k < 3; ++k) sum(k) += samples.weight[i] * sensor_side(k);
+      }
       if (!(sum.norm() > Scalar(0))) break;
       const Vector3<Scalar> next = sum.normalized();
-      const Scalar change = (next - u).norm();
+      const Scalar change = std::sqrt(squared_distance(next, u));
       u = next;
       if (change < options.step_tolerance) break;
     }
@@ -483,34 +576,42 @@ void solve_bone_axis(const AutoCalibrationSamples<Scalar>& samples,
   // Gauss-Newton on r_i = d_i - R(X) R(B_i) u: X <- exp(dx) X, u <- exp(T dt) u, T spanning u's tangent
   // plane.
   for (std::size_t iteration = 0; iteration < options.max_iterations; ++iteration) {
-    Eigen::Matrix<Scalar, 3, 2> tangent;
-    tangent.col(0) = sensor_axis.unitOrthogonal();
-    tangent.col(1) = sensor_axis.cross(tangent.col(0));
+    const Vector3<Scalar> tangent0 = sensor_axis.unitOrthogonal();
+    const Vector3<Scalar> tangent1 = sensor_axis.cross(tangent0);
+    const Matrix3 skew_axis = skew(sensor_axis);
     Eigen::Matrix<Scalar, 5, 5> normal = Eigen::Matrix<Scalar, 5, 5>::Zero();
     Eigen::Matrix<Scalar, 5, 1> gradient = Eigen::Matrix<Scalar, 5, 1>::Zero();
     for (std::size_t i = 0; i < n; ++i) {
-      const Matrix3 world_r_sensor = world_r_earth * earth_r_sensor[i];
-      const Vector3<Scalar> predicted = world_r_sensor * sensor_axis;
+      const Matrix3 world_r_sensor = times(world_r_earth, earth_r_sensor[i]);
+      const Vector3<Scalar> predicted = times(world_r_sensor, sensor_axis);
+      const Matrix3 left = skew(predicted);
+      const Matrix3 turn = times(world_r_sensor, skew_axis);
+      const Vector3<Scalar> right0 = times(turn, tangent0);
+      const Vector3<Scalar> right1 = times(turn, tangent1);
       Eigen::Matrix<Scalar, 3, 5> jacobian;
-      jacobian.template leftCols<3>() = skew(predicted);
-      jacobian.template rightCols<2>() = world_r_sensor * skew(sensor_axis) * tangent;
-      normal.noalias() += samples.weight[i] * jacobian.transpose() * jacobian;
-      gradient.noalias() += samples.weight[i] * jacobian.transpose() * (world_axis[i] - predicted);
+      for (int k = 0; k < 3; ++k) {
+        for (int j = 0; j < 3; ++j) jacobian(k, j) = left(k, j);
+        jacobian(k, 3) = right0(k);
+        jacobian(k, 4) = right1(k);
+      }
+      const Vector3<Scalar> r = world_axis[i] - predicted;
+      add_normal_equations<Scalar, 5>(normal, gradient, samples.weight[i], jacobian, r);
     }
     const auto solved = solve_positive_definite<Scalar, 5>(normal, gradient);
     if (!solved) break;
     const Eigen::Matrix<Scalar, 5, 1> step = -*solved;
     const Matrix3 next_x =
-        rotation_from_vector<Scalar>(step.template head<3>()).toRotationMatrix() * world_r_earth;
-    const Vector3<Scalar> next_u =
-        (rotation_from_vector<Scalar>(tangent * step.template tail<2>()) * sensor_axis).normalized();
+        times(rotation_from_vector<Scalar>(part3(step, 0)).toRotationMatrix(), world_r_earth);
+    Vector3<Scalar> tangent_step;
+    for (int k = 0; k < 3; ++k) tangent_step(k) = tangent0(k) * step(3) + tangent1(k) * step(4);
+    const Vector3<Scalar> next_u = (rotation_from_vector<Scalar>(tangent_step) * sensor_axis).normalized();
     const Scalar next_cost = cost_of(next_x, next_u);
     if (!(next_cost <= best_cost)) break;
     world_r_earth = next_x;
     sensor_axis = next_u;
     best_cost = next_cost;
     ++quality.iterations;
-    if (step.norm() < options.step_tolerance) break;
+    if (vector_norm(step) < options.step_tolerance) break;
   }
   world_q_earth = Quaternion<Scalar>(world_r_earth).normalized();
   sensor_q_bone = bone_from(world_q_earth, sensor_axis);
@@ -522,7 +623,7 @@ template <class Scalar>
 void solve_auto_calibration(const AutoCalibrationSamples<Scalar>& samples,
                             const AutoCalibrationOptions<Scalar>& options,
                             AutoCalibrationEstimate<Scalar>& estimate) {
-  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
+  using Matrix3 = detail::Matrix3<Scalar>;
   auto& quality = estimate.quality;
   const std::size_t n = samples.weight.size();
   quality.used_count = n;
@@ -554,20 +655,18 @@ void solve_auto_calibration(const AutoCalibrationSamples<Scalar>& samples,
       // Inverse-variance weight of a difference of two samples.
       const Scalar weight = samples.weight[i] * samples.weight[j] / (samples.weight[i] + samples.weight[j]);
       const Vector3<Scalar> f_sensor = motion_feature(sensor_motion);
-      scatter.noalias() += weight * f_sensor * f_sensor.transpose();
-      correlation.noalias() += weight * f_sensor * motion_feature(bone_motion).transpose();
+      add_outer(scatter, weight, f_sensor, f_sensor);
+      add_outer(correlation, weight, f_sensor, motion_feature(bone_motion));
       motion = std::max(motion, rotation_angle(sensor_motion));
       ++pairs;
     }
   }
   quality.pair_count = pairs;
   quality.motion_rad = motion;
-  // Closed form (computeDirect): only the eigenvalues' ratio is needed, and the
-  // iterative solver costs seconds of compile time per Scalar.
-  Eigen::SelfAdjointEigenSolver<Matrix3> axes;
-  axes.computeDirect(scatter, Eigen::EigenvaluesOnly);
-  const Scalar largest = axes.eigenvalues()(2);
-  const Scalar second = std::max(axes.eigenvalues()(1), Scalar(0));
+  // detail::symmetric_eigen, not Eigen's solver, for compile time (detail/symmetric_eigen.hpp).
+  const auto axes = symmetric_eigen<Scalar, 3>(scatter);  // ascending
+  const Scalar largest = axes.values(2);
+  const Scalar second = std::max(axes.values(1), Scalar(0));
   quality.axis_spread = largest > Scalar(0) ? std::sqrt(second / largest) : Scalar(0);
   if (!(motion >= options.min_motion_rad)) {
     estimate.refusal = "too little motion: the watch turned at most " + std::to_string(degrees(motion)) +
