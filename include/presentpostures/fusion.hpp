@@ -157,7 +157,8 @@ class MountingCorrection {
     const Eigen::Vector3d measured = world_q_bone.conjugate() * world_axis_reference.normalized();
     const double gain = detail::correction_gain(dt, 1.0, seen_, time_constant_s_, prior_weight_s_);
     bone_axis_ = (bone_axis_ + gain * (measured - bone_axis_)).normalized();
-    bone_q_corrected_ = rotation_between(Eigen::Vector3d::UnitY(), bone_axis_);
+    // A Vector3d, not UnitY()'s expression type: one instantiation of rotation_between fewer.
+    bone_q_corrected_ = rotation_between(Eigen::Vector3d(0, 1, 0), bone_axis_);
   }
 
   Quaterniond correct(const Quaterniond& world_q_bone) const {
