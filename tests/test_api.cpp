@@ -19,8 +19,13 @@
 #include <presentpostures/auto_calibration.hpp>
 #include <presentpostures/calibration.hpp>
 #include <presentpostures/clock.hpp>
+#include <presentpostures/fusion.hpp>
+#include <presentpostures/ink.hpp>
+#include <presentpostures/io/svg.hpp>
+#include <presentpostures/latency.hpp>
 #include <presentpostures/quaternion.hpp>
 #include <presentpostures/resample.hpp>
+#include <presentpostures/setups.hpp>
 #include <presentpostures/skeleton.hpp>
 #include <presentpostures/version.hpp>
 #include <random>
@@ -169,6 +174,35 @@ TEST_CASE("adapters normalise sensor quaternions", "[api][robust]") {
   CHECK(samples[1].world_position == body.joints[1].camera_position());
   CHECK(samples[0].orientation_status == kinect_v2::OrientationStatus::invalid);  // zero, not a leaf
 }
+
+namespace {
+// An options struct can be passed as `{}` when a `const T&` parameter is copy-list-initialised
+// from {}: an aggregate or a non-explicit default constructor, and no constructor that makes {}
+// ambiguous. accepts_braces<T> is false otherwise (SFINAE), so the static_asserts below fail.
+template <class T>
+int take_options(const T&);
+template <class T, class = void>
+struct accepts_braces : std::false_type {};
+template <class T>
+struct accepts_braces<T, std::void_t<decltype(take_options<T>({}))>> : std::true_type {};
+
+struct ExplicitDefault {  // the negative case: the trait can be false
+  explicit ExplicitDefault() = default;
+};
+static_assert(!accepts_braces<ExplicitDefault>::value);
+
+template <class... T>
+constexpr bool all_accept_braces() {
+  return (accepts_braces<T>::value && ...);
+}
+// Every public options struct of the core headers (metrics.hpp's: test_metrics; pipeline/, sim/ and
+// the socket adapters' are not checked yet).
+static_assert(
+    all_accept_braces<AutoCalibrationOptionsd, AutoCalibrationOptionsf, CalibrationOptions<double>,
+                      CalibrationOptions<float>, ClockOptions, FusionOptions, InkOptions<double>,
+                      InkOptions<float>, LatencyOptions<double>, LatencyOptions<float>, TraceOptions,
+                      io::SvgFigureOptions, StreamingResamplerd::Options, StreamingResamplerf::Options>());
+}  // namespace
 
 TEST_CASE("options from {} and refusal reasons as an enum plus a message", "[api]") {
   const std::vector<Quaterniond> still(5, from_wxyz(1, 0, 0, 0));
