@@ -107,13 +107,14 @@ presentpostures_add_test(test_pattern test_pattern.cpp)
 presentpostures_add_test(test_ink test_ink.cpp)
 if(TARGET presentpostures::metrics)
   presentpostures_add_test(test_metrics test_metrics.cpp LIBS presentpostures::metrics)
-  # The same tests through nanoflann's 1.5+ API (SearchParameters): by default a stand-in written
-  # for this project (nanoflann_1_5_api/nanoflann.hpp, brute force); point
-  # PRESENTPOSTURES_TEST_NANOFLANN_DIR at a directory holding a real nanoflann.hpp to use that.
-  set(PRESENTPOSTURES_TEST_NANOFLANN_DIR ${CMAKE_CURRENT_SOURCE_DIR}/nanoflann_1_5_api
+  # The same tests through nanoflann's 1.5+ API (SearchParameters): by default nanoflann 1.10.0's
+  # own header, kept under tests/nanoflann with its licence (README.md there); point
+  # PRESENTPOSTURES_TEST_NANOFLANN_DIR at another directory holding a nanoflann.hpp to test that.
+  set(PRESENTPOSTURES_TEST_NANOFLANN_DIR ${CMAKE_CURRENT_SOURCE_DIR}/nanoflann
       CACHE PATH "Directory of the nanoflann.hpp (1.5 or later) for test_metrics_nanoflann_1_5_api")
   presentpostures_add_test(test_metrics_nanoflann_1_5_api test_metrics.cpp LIBS presentpostures::metrics)
   target_include_directories(test_metrics_nanoflann_1_5_api SYSTEM BEFORE PRIVATE ${PRESENTPOSTURES_TEST_NANOFLANN_DIR})
+  target_compile_definitions(test_metrics_nanoflann_1_5_api PRIVATE PRESENTPOSTURES_TEST_NANOFLANN_1_5)
   # A session simulated from the CMU BVH, replayed (the replay needs metrics.hpp).
   presentpostures_add_test(test_bvh_presenter test_bvh_presenter.cpp LIBS presentpostures::metrics)
   # Simulator and replay end to end (sim/, pipeline/: they also need nlohmann_json).

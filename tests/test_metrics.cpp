@@ -9,9 +9,23 @@
 #include <string>
 #include <vector>
 
+#ifdef PRESENTPOSTURES_TEST_NANOFLANN_1_5
+// test_metrics_nanoflann_1_5_api must really go through the 1.5+ API (tests/nanoflann).
+static_assert(NANOFLANN_VERSION >= 0x150, "test_metrics_nanoflann_1_5_api needs nanoflann 1.5 or later");
+#endif
+
 using namespace presentpostures;
 
 namespace {
+
+// The options structs can be passed as `{}` (as in test_api.cpp): copy-list-initialisation of a
+// `const T&` from {} compiles.
+template <class T>
+int take_options(const T&);
+static_assert(sizeof(take_options<NearestNeighbourOptions>({})) > 0);
+static_assert(sizeof(take_options<StreamingShapeMetricsOptions>({})) > 0);
+static_assert(sizeof(take_options<BoardMetricsOptions<double>>({})) > 0);
+static_assert(sizeof(take_options<BoardMetricsOptions<float>>({})) > 0);
 
 template <class Scalar, int Dim>
 using Point = Eigen::Matrix<Scalar, Dim, 1>;
