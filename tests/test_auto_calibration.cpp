@@ -1,3 +1,4 @@
+#include <Eigen/SVD>
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <fstream>
@@ -216,6 +217,44 @@ TEST_CASE("auto calibration with reference noise: errors shrink like sigma / sqr
   // The fit explains everything but the noise: residual RMS close to sqrt(3) sigma.
   CHECK(rms_residual > 1.5 * kDeg);
   CHECK(rms_residual < 1.8 * kDeg);
+}
+
+TEST_CASE("Wahba's problem by Horn's quaternion equals the SVD solution with det +1", "[auto_calibration]") {
+  // Oracle: R = U diag(1, 1, det(U V^T)) V^T from Eigen's JacobiSVD of H (Markley 1988), which
+  // maximises trace(R^T H) over proper rotations. Random H of full rank, rank 2 (features in a
+  // plane), and with det(H) < 0 (the reflection the SVD solution must not return).
+  std::mt19937 rng(11);
+  std::normal_distribution<double> normal(0, 1);
+  int negative_determinants = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+    const int kind = trial % 3;
+    for (int k = 0; k < 6; ++k) {
+      Eigen::Vector3d bone(normal(rng), normal(rng), kind == 1 ? 0.0 : normal(rng));
+      Eigen::Vector3d sensor(normal(rng), normal(rng), normal(rng));
+      h += sensor * bone.transpose();
+    }
+    if (kind == 2 && h.determinant() > 0) h.col(0) = -h.col(0);
+    if (h.determinant() < 0) ++negative_determinants;
+    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    Eigen::Matrix3d fix = Eigen::Matrix3d::Identity();
+    fix(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant();
+    const Eigen::Matrix3d expected = svd.matrixU() * fix * svd.matrixV().transpose();
+    // The solution is as well determined as sigma2 + det * sigma3 is far from 0 (it is the gap
+    // between Horn's two largest eigenvalues, over 2); both methods lose accuracy like 1 / gap.
+    const Eigen::Vector3d sigma = svd.singularValues();
+    const double gap = sigma(1) + fix(2, 2) * sigma(2);
+    const double tolerance = 1e-14 * sigma(0) / gap;
+    const Eigen::Matrix3d got = detail::nearest_rotation(h).toRotationMatrix();
+    CHECK((got - expected).cwiseAbs().maxCoeff() < tolerance);
+    CHECK(std::abs(got.determinant() - 1) < 1e-14);
+    // The defining property, well conditioned even when the rotation is not: the maximum trace.
+    CHECK((got.transpose() * h).trace() >= (expected.transpose() * h).trace() - 1e-14 * sigma(0));
+    const Eigen::Matrix3f got_f =
+        detail::nearest_rotation(Eigen::Matrix3f(h.cast<float>())).toRotationMatrix();
+    CHECK((got_f.cast<double>() - expected).cwiseAbs().maxCoeff() < 1e-5 * sigma(0) / gap);
+  }
+  CHECK(negative_determinants >= 100);
 }
 
 TEST_CASE("auto calibration ignores the signs of its inputs", "[auto_calibration]") {

@@ -23,9 +23,10 @@
 ///    (w, v); f is the same for q and -q, so no hemisphere has to be chosen,
 ///    and it fades out for tiny (noisy axis) and half-turn (ambiguous axis)
 ///    motions. R(Y) solves Wahba's problem
-///    min sum w_ij |f_sensor,ij - R f_bone,ij|^2 in closed form by the SVD
-///    of H = sum w_ij f_sensor f_bone^T (Markley 1988; Horn 1987), with
-///    det(R) = +1 enforced.
+///    min sum w_ij |f_sensor,ij - R f_bone,ij|^2 in closed form from
+///    H = sum w_ij f_sensor f_bone^T (Markley 1988): the proper rotation, as
+///    Horn's (1987) top eigenvector of a 4x4 symmetric matrix built from H
+///    (detail::nearest_rotation; the same as the SVD solution with det +1).
 /// 2. X as the weighted Markley average of X_i = A_i Y^-1 B_i^-1
 ///    (average_orientations; insensitive to the signs of the inputs).
 /// 3. Gauss-Newton on SO(3) x SO(3) for the maximum-likelihood fit under
@@ -254,7 +255,7 @@ CalibrationResidual<Scalar> residual_of(const AutoCalibrationSamples<Scalar>& sa
 
 /// The rotation R maximising trace(R^T H), H = sum w s b^T (Wahba's problem), as a unit
 /// quaternion: Horn's (1987) eigenvector of the largest eigenvalue of a symmetric 4x4 matrix
-/// built from H. It equals the SVD solution with det +1 enforced (tested against it), and it
+/// built from H. It equals the SVD solution with det +1 enforced (test_auto_calibration), and it
 /// reuses the 4x4 solver of average_orientations instead of compiling Eigen's JacobiSVD.
 template <class Scalar>
 Quaternion<Scalar> nearest_rotation(const Eigen::Matrix<Scalar, 3, 3>& correlation) {
