@@ -29,7 +29,7 @@ std::string session(int seconds) {
   options.duration_s = seconds;
   options.watch.rate_min_hz = options.watch.rate_max_hz = 100;
   sim::Simulator simulator(options);
-  io::SessionLogWriter log(path, "simulated host clock");
+  io::SessionLogWriter log(path, "simulated host clock", io::offline_xdf_writer_options());
   simulator.run(log, [](Nanoseconds, const Eigen::Vector3d&) {});
   log.close();
   return path;

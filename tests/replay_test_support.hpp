@@ -46,7 +46,7 @@ inline std::string temp_path(const std::string& test, const std::string& name) {
 inline Truth simulate(const sim::SimulationOptions& options, const std::string& path) {
   Truth truth;
   sim::Simulator simulator(options);
-  io::SessionLogWriter log(path, "simulated host clock");
+  io::SessionLogWriter log(path, "simulated host clock", io::offline_xdf_writer_options());
   simulator.run(log, [&](Nanoseconds t, const Eigen::Vector3d& p) {
     truth.time.push_back(t);
     truth.wrist.push_back(p);

@@ -140,7 +140,7 @@ TEST_CASE("bvh presenter: a session simulated from the CMU recording replays to 
   std::vector<std::pair<Nanoseconds, Eigen::Vector3d>> truth;
   {
     sim::Simulator simulator(options, std::move(presenter));
-    io::SessionLogWriter log(log_path, "simulated host clock");
+    io::SessionLogWriter log(log_path, "simulated host clock", io::offline_xdf_writer_options());
     simulator.run(log, [&](Nanoseconds t, const Eigen::Vector3d& p) { truth.emplace_back(t, p); });
     log.close();
   }

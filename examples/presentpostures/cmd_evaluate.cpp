@@ -73,7 +73,7 @@ void run(const EvaluateOptions& options) {
     std::vector<Eigen::Vector3d> truth_wrist;
     {
       sim::Simulator simulator(simulation);
-      io::SessionLogWriter log(path, "simulated host clock");
+      io::SessionLogWriter log(path, "simulated host clock", io::offline_xdf_writer_options());
       simulator.run(log, [&](Nanoseconds t, const Eigen::Vector3d& p) {
         truth_time.push_back(t);
         truth_wrist.push_back(p);

@@ -51,7 +51,7 @@ void run(const SimulateOptions& options) {
   OutputFile truth(options.truth);
   truth.write("t_ms,x,y,z\n");
   StagedPath output(options.output);
-  io::SessionLogWriter log(output.write_path(), "simulated host clock");
+  io::SessionLogWriter log(output.write_path(), "simulated host clock", io::offline_xdf_writer_options());
   char line[160];
   simulator.run(log, [&](Nanoseconds t, const Eigen::Vector3d& wrist) {
     std::snprintf(line, sizeof line, ",%.17g,%.17g,%.17g\n", wrist.x(), wrist.y(), wrist.z());

@@ -544,7 +544,20 @@ struct XdfWriterOptions {
   std::chrono::nanoseconds boundary_interval = std::chrono::seconds(10);
   /// A stream's buffer is written as a chunk once it holds this many bytes.
   std::size_t max_chunk_bytes = std::size_t{1} << 20;
+  /// False: chunks and Boundary chunks follow the data only (a Samples chunk per stream at
+  /// max_chunk_bytes, each followed by a Boundary, the rest at close()), never the wall clock,
+  /// so the same samples give the same bytes. For files written offline (the simulator); a
+  /// recorder keeps true, or a crash loses everything not yet a full chunk.
+  bool wall_clock = true;
 };
+
+/// The options for a file written offline, from data rather than as it arrives (the
+/// simulator): `wall_clock` false, so the same samples always give the same bytes.
+inline XdfWriterOptions offline_xdf_writer_options() {
+  XdfWriterOptions options;
+  options.wall_clock = false;
+  return options;
+}
 
 /// Writes one XDF file. Not thread-safe: one writer per recording thread.
 /// Failures of the file system throw std::system_error.
@@ -666,7 +679,7 @@ class XdfWriter {
     for (std::size_t i = 0; i < streams_.size(); ++i)
       append_samples_chunk(bytes, static_cast<std::uint32_t>(i + 1), streams_[i]);
     const auto now = Clock::now();
-    if (now - last_boundary_ >= options_.boundary_interval) {
+    if (options_.wall_clock && now - last_boundary_ >= options_.boundary_interval) {
       append_boundary(bytes);
       last_boundary_ = now;
     }
@@ -678,7 +691,8 @@ class XdfWriter {
   /// Flushes when the oldest buffered sample has waited `flush_interval`.
   /// A recorder calls this from its receive loop even when nothing arrives.
   void flush_if_due() {
-    if (oldest_pending_ && Clock::now() - *oldest_pending_ >= options_.flush_interval) flush();
+    if (options_.wall_clock && oldest_pending_ && Clock::now() - *oldest_pending_ >= options_.flush_interval)
+      flush();
   }
 
   /// Flushes, writes a StreamFooter per stream and a final Boundary, fsyncs
@@ -763,6 +777,7 @@ class XdfWriter {
     if (s.pending.size() >= options_.max_chunk_bytes) {
       std::string bytes;
       append_samples_chunk(bytes, static_cast<std::uint32_t>(&s - streams_.data() + 1), s);
+      if (!options_.wall_clock) append_boundary(bytes);
       write(bytes);
     }
     flush_if_due();
