@@ -15,6 +15,7 @@
 //   event_utf8     one more event whose JSON holds the invalid UTF-8 byte 0xFF
 //   source_utf8    every watch's source address is "\xFF" (invalid UTF-8 in the stream header XML)
 //   truth_partial  simulation_truth without sensor_q_bone_wxyz and world_q_earth_at_zero_wxyz
+//   watch_norm     the 5th watch sample's quaternion times 1.002 (norm 1.002: not unit within 1e-3)
 // Exit status 0, or 1 with a message (an input it cannot read, an unknown mutation).
 
 #include <cstdio>
@@ -78,11 +79,15 @@ int main(int argc, char** argv) {
     io::SessionLogReader reader(in, argv[1]);
     io::SessionLogWriter writer(argv[2], "mutated copy");
     bool event_done = false;
-    std::size_t kinect_index = 0;
+    std::size_t kinect_index = 0, watch_index = 0;
     while (const auto record = reader.next()) {
       if (const auto* w = std::get_if<io::WatchSample>(&record->data)) {
+        io::WatchSample sample = *w;
+        if (mutation == "watch_norm" && watch_index == 4)
+          for (float& c : sample.wxyz) c *= 1.002f;
+        ++watch_index;
         writer.write_watch(mutation == "source_utf8" ? std::string("\xFF") : record->stream->source,
-                           record->stream->sensor_id, *w);
+                           record->stream->sensor_id, sample);
       } else if (const auto* k = std::get_if<io::KinectBodySample>(&record->data)) {
         io::KinectBodySample body = *k;
         for (auto& joint : body.joints) {
@@ -109,7 +114,7 @@ int main(int argc, char** argv) {
     writer.close();
     const bool sample_mutation = mutation == "kinect_1e308" || mutation == "kinect_nan" ||
                                  mutation == "kinect_late" || mutation == "untracked" ||
-                                 mutation == "source_utf8";
+                                 mutation == "source_utf8" || mutation == "watch_norm";
     if (!event_done && !sample_mutation) {
       std::fprintf(stderr, "session_mutate_helper: mutation %s found nothing to change\n", mutation.c_str());
       return 1;

@@ -5,13 +5,19 @@
 // cli/hostile.sh.
 #include <catch2/catch.hpp>
 
+#include <unistd.h>
+
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 #include <functional>
 #include <limits>
 #include <presentpostures/adapters/udp_receiver.hpp>
 #include <presentpostures/adapters/udp_sender.hpp>
+#include <presentpostures/io/session_log.hpp>
 #include <presentpostures/io/validate.hpp>
 #include <presentpostures/metrics.hpp>
 #include <presentpostures/pipeline/session_events.hpp>
@@ -66,6 +72,103 @@ TEST_CASE("quaternions: finite, norm within 0.1 of 1 (scaled), zero only where a
   CHECK(huge.find("quaternion norm 1.4142135623730952e+300 is not within 0.1 of 1") != std::string::npos);
   const std::string tiny = message_of([] { io::check_quaternion(1e-320, 0, 0, 0, here, "q", false); });
   CHECK(tiny.find("quaternion norm 1e-320 is not within 0.1 of 1") != std::string::npos);
+}
+
+TEST_CASE("quaternion_norm: scaled by a power of two, the plain norm where that cannot overflow",
+          "[validate]") {
+  std::mt19937 rng(22);
+  std::uniform_real_distribution<float> u(-1, 1);
+  std::uniform_int_distribution<int> exponent(-140, 120);
+  for (int i = 0; i < 100000; ++i) {
+    // float32 components of any magnitude (the wire's): bit for bit the packet parser's norm.
+    const int e = i % 2 == 0 ? 0 : exponent(rng);
+    const std::array<float, 4> q{std::ldexp(u(rng), e), std::ldexp(u(rng), e), u(rng), std::ldexp(u(rng), e)};
+    const auto parsed = adapters::validate_smartwatch_packet({0, 0, q[0], q[1], q[2], q[3]});
+    if (!parsed.sample) continue;  // zero
+    const double norm = io::quaternion_norm(q[0], q[1], q[2], q[3]);
+    REQUIRE(norm == parsed.sample->wire_norm);
+  }
+  // Doubles beyond float: against long double (x86's 64-bit mantissa and 15-bit exponent).
+  for (const double scale : {1e-300, 1e-200, 1.0, 1e200, 1e307}) {
+    const long double ref = std::sqrt(3.0L) * static_cast<long double>(scale);
+    const double norm = io::quaternion_norm(scale, -scale, 0, scale);
+    CHECK(std::fabs(static_cast<long double>(norm) - ref) <= 4e-16L * ref);
+  }
+  CHECK(io::quaternion_norm(0, 0, 0, 0) == 0);
+  CHECK(io::quaternion_norm(0, -0.0, 0, 5e-324) == 5e-324);
+}
+
+TEST_CASE("float data quaternions: within 1e-3 of unit, the packet parser's off_unit bound", "[validate]") {
+  constexpr double tolerance = io::InputLimits::float_quaternion_norm_tolerance;
+  CHECK(static_cast<float>(tolerance) == Tolerance<float>::unit_norm);
+  CHECK(io::is_unit_quaternion(1, 0, 0, 0, tolerance));
+  CHECK(io::is_unit_quaternion(1.0009765625, 0, 0, 0, tolerance));  // float32 1 + 2^-10
+  CHECK_FALSE(io::is_unit_quaternion(1.001953125, 0, 0, 0, tolerance));
+  CHECK_FALSE(io::is_unit_quaternion(0.998, 0, 0, 0, tolerance));
+  CHECK_FALSE(io::is_unit_quaternion(0, 0, 0, 0, tolerance));
+  CHECK_FALSE(io::is_unit_quaternion(1, std::nan(""), 0, 0, tolerance));
+  CHECK_FALSE(io::is_unit_quaternion(std::numeric_limits<double>::infinity(), 0, 0, 0, tolerance));
+  // Every float within (1 +- tolerance) of unit, 5-digit text of a rotation, is accepted.
+  CHECK(io::is_unit_quaternion(0.70711f, 0, 0, 0.70711f, tolerance));
+  const std::string message =
+      message_of([&] { io::check_quaternion(0, 2, 0, 0, here, "watch sample 3", false, tolerance); });
+  CHECK(message == "test:3:4: watch sample 3: quaternion norm 2 is not within 0.001 of 1");
+  // A packet the parser does not flag off_unit is accepted: the two bounds agree to float rounding.
+  std::mt19937 rng(23);
+  std::uniform_real_distribution<float> u(-1, 1);
+  std::uniform_real_distribution<double> stretch(1 - 2e-3, 1 + 2e-3);
+  int flagged = 0;
+  for (int i = 0; i < 100000; ++i) {
+    const std::array<double, 4> d{u(rng), u(rng), u(rng), u(rng)};
+    const double n = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[3] * d[3]), k = stretch(rng) / n;
+    const std::array<float, 4> q{static_cast<float>(d[0] * k), static_cast<float>(d[1] * k),
+                                 static_cast<float>(d[2] * k), static_cast<float>(d[3] * k)};
+    const auto parsed = adapters::validate_smartwatch_packet({0, 0, q[0], q[1], q[2], q[3]});
+    REQUIRE(parsed.sample);
+    const bool unit = io::is_unit_quaternion(q[0], q[1], q[2], q[3], tolerance);
+    flagged += parsed.sample->off_unit ? 1 : 0;
+    // The parser's bound is double(1e-3f), 4.7e-11 wider: only norms in between may differ.
+    if (unit == parsed.sample->off_unit)
+      CHECK(std::fabs(std::fabs(parsed.sample->wire_norm - 1) - 1e-3) < 1e-10);
+  }
+  CHECK(flagged > 40000);  // both sides of the bound were drawn
+  CHECK(flagged < 60000);
+}
+
+TEST_CASE("session logs: a watch sample not unit within 1e-3 is refused with its chunk and sample",
+          "[validate][session_log]") {
+  const std::string path =
+      (std::filesystem::temp_directory_path() / ("pp_watch_norm_" + std::to_string(::getpid()) + ".xdf"))
+          .string();
+  const auto read_all = [&](float scale) {
+    {
+      io::SessionLogWriter writer(path, "test clock");
+      io::WatchSample sample;
+      sample.timestamp_ms = 10;
+      writer.write_watch("10.0.0.1", 3, sample);
+      sample.receive_time = Nanoseconds(20'000'000);
+      sample.timestamp_ms = 30;
+      sample.wxyz = {0, 0, scale, 0};
+      writer.write_watch("10.0.0.1", 3, sample);
+      writer.close();
+    }
+    std::ifstream in(path, std::ios::binary);
+    io::SessionLogReader reader(in, path);
+    return message_of([&] {
+      while (reader.next()) {
+      }
+    });
+  };
+  CHECK(read_all(1).empty());
+  CHECK(read_all(1.0009765625f).empty());
+  const std::string message = read_all(1.001953125f);
+  INFO(message);
+  CHECK(message.rfind(path + " (byte ", 0) == 0);
+  CHECK(message.find("): watch sample 1 of the chunk (10.0.0.1-3): quaternion norm 1.001953125 is not within "
+                     "0.001 of 1") != std::string::npos);
+  CHECK(read_all(std::nanf("")).find("watch sample 1 of the chunk (10.0.0.1-3): quaternion is not finite") !=
+        std::string::npos);
+  std::filesystem::remove(path);
 }
 
 TEST_CASE("times, frame periods, counts, durations", "[validate]") {

@@ -63,8 +63,13 @@ Session synthetic_session(std::uint32_t seed) {
     row.sample.receive_time = t;
     row.sample.timestamp_ms =
         static_cast<std::uint32_t>(4294967000u + static_cast<std::uint32_t>(i / 3) * 20u);  // wraps
-    for (auto& c : row.sample.wxyz) c = static_cast<float>(u(rng));
-    if (i == 30) row.sample.wxyz = {std::numeric_limits<float>::denorm_min(), -0.0f, 1e-30f, 3.4e38f};
+    // Unit to float rounding, as watches send them: the reader refuses a norm more than 1e-3 from 1.
+    const std::array<double, 4> watch_q{u(rng), u(rng), u(rng), u(rng)};
+    const double watch_norm = std::sqrt(watch_q[0] * watch_q[0] + watch_q[1] * watch_q[1] +
+                                        watch_q[2] * watch_q[2] + watch_q[3] * watch_q[3]);
+    for (std::size_t k = 0; k < 4; ++k) row.sample.wxyz[k] = static_cast<float>(watch_q[k] / watch_norm);
+    // Float values whose bits must survive: the smallest subnormal, negative zero.
+    if (i == 30) row.sample.wxyz = {std::numeric_limits<float>::denorm_min(), -0.0f, 1e-30f, 1.0f};
     s.watch.push_back(row);
     if (i % 5 == 0) {
       for (std::uint64_t body = 0; body < 2; ++body) {
@@ -179,12 +184,15 @@ TEST_CASE("session streams with values our records cannot hold are refused with 
     std::filesystem::remove(path);
     return threw;
   };
-  CHECK_FALSE(refused(12, 0.5));
-  CHECK(refused(12, 1e300));  // beyond float: not a wire value
-  CHECK(refused(12, 0.1));    // not exactly a float32
-  CHECK(refused(-1, 0.5));    // timestamp_ms not a uint32
-  CHECK(refused(4294967296.0, 0.5));
-  CHECK(refused(1.5, 0.5));
+  CHECK_FALSE(refused(12, 1));
+  CHECK(refused(12, 1e300));               // beyond float: not a wire value
+  CHECK(refused(12, 0.1));                 // not exactly a float32
+  CHECK(refused(12, 0.5));                 // not a rotation: norm 0.5
+  CHECK(refused(12, 1.001953125));         // nor float32 1 + 2^-9 (1e-3 is the float data tolerance)
+  CHECK_FALSE(refused(12, 1.0009765625));  // within it: float32 1 + 2^-10
+  CHECK(refused(-1, 1));                   // timestamp_ms not a uint32
+  CHECK(refused(4294967296.0, 1));
+  CHECK(refused(1.5, 1));
 }
 
 TEST_CASE("a synthetic session reads back identically with our reader", "[session_log]") {

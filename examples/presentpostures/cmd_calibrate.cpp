@@ -4,8 +4,12 @@
 // offset from the samples in the alignment window, the bone offset from the
 // samples in the default-pose window, and prints both with their quality as
 // one JSON object. Rows whose quaternion is NaN (a tracker that lost the
-// target) are skipped and counted in "skipped_rows".
+// target) are skipped and counted in "skipped_rows"; any other quaternion
+// must be finite and within 1e-3 of unit (float data, io/csv.hpp
+// check_unit_quaternion), else exit 2 naming the line.
 
+#include <array>
+#include <cmath>
 #include <fstream>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -68,14 +72,14 @@ void run(const CalibrateOptions& options) {
   while (csv.next_row()) {
     ++rows;
     const Nanoseconds t = csv.time_ms(time_index);
-    const Quaterniond q = from_wxyz(csv.number(q_index[0]), csv.number(q_index[1]), csv.number(q_index[2]),
-                                    csv.number(q_index[3]));
-    const auto problem = check_quaternion(q);
-    if (problem == QuaternionProblem::not_finite) {
+    const std::array<double, 4> wxyz{csv.number(q_index[0]), csv.number(q_index[1]), csv.number(q_index[2]),
+                                     csv.number(q_index[3])};
+    if (std::isnan(wxyz[0]) || std::isnan(wxyz[1]) || std::isnan(wxyz[2]) || std::isnan(wxyz[3])) {
       ++skipped;
       continue;
     }
-    if (problem == QuaternionProblem::zero) csv.fail_row("zero quaternion");
+    csv.check_unit_quaternion(wxyz, {q_index[0], q_index[1], q_index[2], q_index[3]});
+    const Quaterniond q = from_wxyz(wxyz[0], wxyz[1], wxyz[2], wxyz[3]);
     if (t >= align_begin && t <= align_end) align_samples.push_back(q.normalized());
     if (t >= pose_begin && t <= pose_end) pose_samples.push_back(q.normalized());
   }

@@ -71,12 +71,29 @@ files)
   [ "$(wc -c <"$work/err")" -lt 300 ] || fail "error line for a 100 kB field is $(wc -c <"$work/err") bytes"
   printf 'x,y\n1\001\033,2\n' >"$work/control.csv"
   expect 2 "control.csv:2:1: not a number: '1\\\\x01\\\\x1B'" metrics "$work/control.csv" --truth "$adv/origin.csv"
-  # Low: a tiny quaternion is not "zero".
+  # Low: a tiny quaternion is not "zero": its norm is named (computed by scaled arithmetic).
   printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,1e-320,0,0,0\n' >"$work/tiny.csv"
-  expect 2 "tiny.csv:3: quaternion \\(1e-320,0,0,0\\) is too small or too large to normalise" \
+  expect 2 "tiny.csv:3:2: quaternion \\(1e-320,0,0,0\\): quaternion norm 1e-320 is not within 0.001 of 1" \
     resample "$work/tiny.csv" --frame-ms 5
   printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,0,0,0,0\n' >"$work/zero.csv"
-  expect 2 "zero.csv:3: zero quaternion" resample "$work/zero.csv" --frame-ms 5
+  expect 2 "zero.csv:3:2: quaternion \\(0,0,0,0\\): quaternion norm 0 is not within 0.001 of 1" \
+    resample "$work/zero.csv" --frame-ms 5
+  # Watch quaternions are rotations within 1e-3 of unit (float data), checked where they enter:
+  # a norm of 1.002 was normalised silently; 1.0009 (5-digit text, float rounding) is accepted.
+  printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,1.002,0,0,0\n' >"$work/norm.csv"
+  expect 2 "norm.csv:3:2: quaternion \\(1.002,0,0,0\\): quaternion norm 1.002 is not within 0.001 of 1" \
+    resample "$work/norm.csv" --frame-ms 5
+  printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,1.0009,0,0,0\n' >"$work/near.csv"
+  expect 0 '' resample "$work/near.csv" --frame-ms 5
+  printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,inf,0,0,0\n' >"$work/inf.csv"
+  expect 2 "inf.csv:3:2: quaternion \\(inf,0,0,0\\): quaternion is not finite" resample "$work/inf.csv" --frame-ms 5
+  # calibrate: the same check (NaN rows are still skipped and counted, as documented).
+  printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,nan,nan,nan,nan\n20,0,2,0,0\n' >"$work/cal_norm.csv"
+  expect 2 "cal_norm.csv:4:2: quaternion \\(0,2,0,0\\): quaternion norm 2 is not within 0.001 of 1" \
+    calibrate "$work/cal_norm.csv" --align-ms 0,20 --pose-ms 0,20
+  printf 'q0,t_ms,qx,qy,qz\n1,0,0,0,0\n1,10,0,0,0\n0.5,20,0.5,0.5,0.6\n' >"$work/cal_columns.csv"
+  expect 2 "cal_columns.csv:4:1: quaternion \\(0.5,0.5,0.5,0.6\\): quaternion norm 1.05[0-9]+ is not within 0.001" \
+    calibrate "$work/cal_columns.csv" --quaternion-columns q0,qx,qy,qz --align-ms 0,20 --pose-ms 0,20
   ;;
 options)
   # CLI11's Range and PositiveNumber let NaN through: every floating option is checked finite.
@@ -184,6 +201,9 @@ sessions)
   # 4. Invalid UTF-8 in an event and in a stream header's XML.
   run_mutated event_utf8 2 'event_utf8.xdf \(byte [0-9]+\): event [0-9]+ of the chunk: invalid UTF-8 at byte 24'
   run_mutated source_utf8 2 'source_utf8.xdf \(byte [0-9]+\): XML is not valid UTF-8'
+  # A watch sample whose quaternion norm is 1.002 (not a rotation within 1e-3, float data): refused at
+  # the chunk and the sample, naming the stream (was normalised silently).
+  run_mutated watch_norm 2 'watch_norm.xdf \(byte [0-9]+\): watch sample [0-9]+ of the chunk \(192\.168\.0\.10[0-9]-[0-9]+\): quaternion norm 1\.00[12][0-9]* is not within 0\.001 of 1'
   # 5. A simulation truth without the offsets: no check for them, no undefined behaviour.
   run_mutated truth_partial 0 ''
   grep -q '"skew_ppm"' "$work/out_truth_partial/report.json" || fail "truth_partial: no clock check"

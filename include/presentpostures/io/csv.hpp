@@ -8,6 +8,7 @@
 /// which must outlive it.
 
 #include <algorithm>
+#include <array>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
@@ -171,6 +172,21 @@ class CsvReader {
   double position_m(std::size_t index) const {
     return check_position_m(finite_number(index), {source_, line_, index + 1, std::nullopt},
                             "column " + std::to_string(index + 1));
+  }
+
+  /// Checks the row's quaternion, `values` read from the fields `indices`
+  /// (w, x, y, z, in that order), as a rotation in float data: finite, norm
+  /// within InputLimits::float_quaternion_norm_tolerance (1e-3) of 1
+  /// (check_quaternion); an error names the w field and quotes the four.
+  void check_unit_quaternion(const std::array<double, 4>& values,
+                             const std::array<std::size_t, 4>& indices) const {
+    constexpr double tolerance = InputLimits::float_quaternion_norm_tolerance;
+    if (is_unit_quaternion(values[0], values[1], values[2], values[3], tolerance)) return;
+    std::string what = "quaternion (";
+    for (std::size_t i = 0; i < 4; ++i) what += (i > 0 ? "," : "") + printable_excerpt(field(indices[i]));
+    check_quaternion(values[0], values[1], values[2], values[3],
+                     {source_, line_, indices[0] + 1, std::nullopt}, what + ")", false,
+                     tolerance);  // throws: not a unit quaternion
   }
 
   /// The field as exact integer nanoseconds from decimal milliseconds.

@@ -365,6 +365,11 @@ class SessionLogReader {
           fail("watch quaternion value is not a float32");
         w.wxyz[k] = f;
       }
+      // A rotation, as the packet parser flags it (receive and live --record write only these).
+      check_quaternion(v[1], v[2], v[3], v[4], {reader_.source(), std::nullopt, std::nullopt, chunk_->offset},
+                       "watch sample " + std::to_string(i) + " of the chunk (" + printable_excerpt(s.source) +
+                           "-" + std::to_string(s.sensor_id) + ")",
+                       false, InputLimits::float_quaternion_norm_tolerance);
       record.data = w;
       return record;
     }

@@ -24,6 +24,11 @@ struct InputLimits {
   static constexpr double max_position_m = 1e6;
   /// |norm - 1| a quaternion that must be a rotation may deviate by.
   static constexpr double quaternion_norm_tolerance = 0.1;
+  /// |norm - 1| of a float32 orientation as sent (watch samples in session
+  /// logs, the orientation CSVs of `calibrate` and `resample`): the library's
+  /// tolerance for float data, Tolerance<float>::unit_norm, beyond which
+  /// parse_smartwatch_packet flags a packet off_unit.
+  static constexpr double float_quaternion_norm_tolerance = 1e-3;
   /// |time| of a decoded time stamp or event time, seconds (int64 ns holds 9.2e9 s).
   static constexpr double max_time_s = 1e9;
   /// Frame period of a frame grid (replay, resample, events), ns.
@@ -52,22 +57,40 @@ inline double check_position_m(double value, const InputPosition& where, std::st
   return value;
 }
 
-/// A finite quaternion whose norm is within the tolerance of 1 (or exactly
+/// |(w, x, y, z)| of finite components, each scaled by the power of two of
+/// the largest, so that huge and tiny values neither overflow nor underflow.
+/// Scaling by a power of two is exact: when no square over- or underflows
+/// (every float32 value), this is bit for bit sqrt(w*w + x*x + y*y + z*z).
+inline double quaternion_norm(double w, double x, double y, double z) {
+  const double largest =
+      std::fmax(std::fmax(std::fabs(w), std::fabs(x)), std::fmax(std::fabs(y), std::fabs(z)));
+  if (largest == 0) return 0;
+  const int exponent = std::ilogb(largest);
+  const double sw = std::ldexp(w, -exponent), sx = std::ldexp(x, -exponent), sy = std::ldexp(y, -exponent),
+               sz = std::ldexp(z, -exponent);
+  return std::ldexp(std::sqrt(sw * sw + sx * sx + sy * sy + sz * sz), exponent);
+}
+
+/// True when every component is finite and the norm is within `tolerance` of 1:
+/// what check_quaternion accepts (without allow_zero). Writers that must not
+/// write what the readers refuse (`receive`, `live --record`) use it too.
+inline bool is_unit_quaternion(double w, double x, double y, double z, double tolerance) {
+  return std::isfinite(w) && std::isfinite(x) && std::isfinite(y) && std::isfinite(z) &&
+         std::fabs(quaternion_norm(w, x, y, z) - 1) <= tolerance;
+}
+
+/// A finite quaternion whose norm is within `tolerance` of 1 (or exactly
 /// zero when `allow_zero`: the Kinect's "no orientation" for leaf joints).
 inline void check_quaternion(double w, double x, double y, double z, const InputPosition& where,
-                             std::string_view what, bool allow_zero) {
+                             std::string_view what, bool allow_zero,
+                             double tolerance = InputLimits::quaternion_norm_tolerance) {
   if (!std::isfinite(w) || !std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z))
     throw InputError(where, std::string(what) + ": quaternion is not finite");
   if (allow_zero && w == 0 && x == 0 && y == 0 && z == 0) return;
-  // hypot-style: each component scaled by the largest, so huge values do not overflow.
-  const double scale =
-      std::fmax(std::fmax(std::fabs(w), std::fabs(x)), std::fmax(std::fabs(y), std::fabs(z)));
-  const double norm = scale == 0 ? 0
-                                 : scale * std::sqrt((w / scale) * (w / scale) + (x / scale) * (x / scale) +
-                                                     (y / scale) * (y / scale) + (z / scale) * (z / scale));
-  if (!(std::fabs(norm - 1) <= InputLimits::quaternion_norm_tolerance))
-    throw InputError(where, std::string(what) + ": quaternion norm " + detail::format_value(norm) +
-                                " is not within 0.1 of 1");
+  if (!is_unit_quaternion(w, x, y, z, tolerance))
+    throw InputError(where, std::string(what) + ": quaternion norm " +
+                                detail::format_value(quaternion_norm(w, x, y, z)) + " is not within " +
+                                detail::format_value(tolerance) + " of 1");
 }
 
 /// A finite time in seconds within +-InputLimits::max_time_s, as nanoseconds.
