@@ -320,7 +320,7 @@ class CalibrationGuide {
 };
 
 nlohmann::json receiver_counts(const adapters::UdpReceiver& watches,
-                               const adapters::KinectOscReceiver& kinect) {
+                               const adapters::KinectOscReceiver& kinect, std::uint64_t not_recorded) {
   nlohmann::json watch_rejected, kinect_rejected;
   for (std::size_t r = 0; r < adapters::receive_rejection_count; ++r)
     watch_rejected[adapters::to_string(static_cast<adapters::ReceiveRejection>(r))] =
@@ -333,6 +333,7 @@ nlohmann::json receiver_counts(const adapters::UdpReceiver& watches,
           {"datagrams", watches.counters().datagrams},
           {"accepted", watches.counters().accepted},
           {"rejected", watch_rejected},
+          {"not_recorded", not_recorded},
           {"kinect_osc",
            {{"datagrams", k.datagrams},
             {"messages", k.messages},
@@ -386,6 +387,7 @@ void run(const LiveCommandOptions& options) {
     if (log) log->write_event(t, event.dump());
   };
   if (!options.record.empty()) {
+    refuse_directory_output(options.record, "--record");
     log.emplace(options.record, "steady_clock after each receive call (watches: " +
                                     std::string(adapters::to_string(watches.clock())) + ")");
     write_event(start, {{"event", "session_start"},
@@ -452,6 +454,7 @@ void run(const LiveCommandOptions& options) {
   };
 
   SourceText source_text;
+  std::uint64_t not_recorded = 0;  // watch packets not written to --record (not unit)
   const auto on_packet = [&](const adapters::ReceivedPacket& packet) {
     live.push_watch(packet.receive_time, packet.sensor, packet.sample);
     if (auto_roles) {
@@ -466,7 +469,12 @@ void run(const LiveCommandOptions& options) {
             break;
           }
     }
-    if (log) {
+    // Recorded only when the session log reader accepts it (within 1e-3 of unit, as receive).
+    if (log &&
+        !io::is_unit_quaternion(packet.sample.packet.w, packet.sample.packet.x, packet.sample.packet.y,
+                                packet.sample.packet.z, io::InputLimits::float_quaternion_norm_tolerance)) {
+      ++not_recorded;
+    } else if (log) {
       const adapters::SmartwatchPacket& wire = packet.sample.packet;
       io::WatchSample sample;
       sample.receive_time = packet.receive_time;
@@ -545,7 +553,7 @@ void run(const LiveCommandOptions& options) {
       std::fprintf(stderr, "%s\n", calibration.c_str());
       for (auto& sink : sinks)
         if (const std::string s = sink->status(); !s.empty()) std::fprintf(stderr, "  %s\n", s.c_str());
-      write_event(now, receiver_counts(watches, kinect));
+      write_event(now, receiver_counts(watches, kinect, not_recorded));
       last_status = now;
       last_frames_out = frames_out;
       last_kinect_frames = kinect_frames;
@@ -567,11 +575,15 @@ void run(const LiveCommandOptions& options) {
   for (auto& sink : sinks)
     if (const std::string s = sink->status(); !s.empty()) std::fprintf(stderr, "  %s\n", s.c_str());
   if (log) {
-    write_event(now, receiver_counts(watches, kinect));
+    write_event(now, receiver_counts(watches, kinect, not_recorded));
     write_event(now, {{"event", "session_end"}});
     log->close();
     std::fprintf(stderr, "presentpostures: wrote %s (%llu bytes)\n", options.record.c_str(),
                  static_cast<unsigned long long>(log->xdf().bytes_written()));
+    if (not_recorded > 0)
+      std::fprintf(
+          stderr, "presentpostures: %llu watch packets not recorded: quaternion norm not within 0.001 of 1\n",
+          static_cast<unsigned long long>(not_recorded));
   }
 }
 

@@ -20,6 +20,7 @@
 #include <cerrno>
 #include <charconv>
 #include <cmath>
+#include <cstdarg>
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
@@ -93,6 +94,15 @@ inline void refuse_output_naming_input(const std::string& output, const std::vec
       throw command_line_error(option + " " + output +
                                " names an input of the command; refusing to overwrite it");
   }
+}
+
+/// Refuses an output that is a directory. For the session logs `receive`
+/// and `live --record` write as packets arrive (not staged: a recording
+/// must survive SIGKILL); a symlink, device or FIFO is written through.
+inline void refuse_directory_output(const std::string& path, const std::string& option) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) == 0 && S_ISDIR(st.st_mode))
+    throw command_line_error(option + " " + path + " is a directory, not an output file");
 }
 
 /// Where an output is written until it is complete: a temporary file next
@@ -230,6 +240,23 @@ inline void write_output_file(const std::string& path, const std::string& text) 
   OutputFile file(path);
   file.write(text);
   file.commit();
+}
+
+/// printf appended to `text`: what a command prints once its outputs are
+/// committed (replay's Table I), so a run that fails prints none of it.
+[[gnu::format(printf, 2, 3)]] inline void append_printf(std::string& text, const char* format, ...) {
+  std::va_list args, measure;
+  va_start(args, format);
+  va_copy(measure, args);
+  const int size = std::vsnprintf(nullptr, 0, format, measure);
+  va_end(measure);
+  if (size > 0) {
+    const std::size_t old = text.size(), added = static_cast<std::size_t>(size);
+    text.resize(old + added + 1);
+    std::vsnprintf(text.data() + old, added + 1, format, args);
+    text.resize(old + added);
+  }
+  va_end(args);
 }
 
 /// std::cout flushed and checked: a write error on stdout is an error.

@@ -131,12 +131,20 @@ malformed)
   ;;
 replay)
   # What `receive` records (watches only: no Kinect, no bone assignment) replays into orientations.
+  # One more packet of sensor 0, off the unit sphere (norm 2): accepted by the receiver (flagged
+  # off_unit) but not recorded, since the session log reader refuses it: receive never writes a file
+  # its own reader refuses.
+  cp "$work/packets.csv" "$work/packets_off_unit.csv"
+  last_ms=$(awk -F, '$1 == 0 { t = $2 } END { print t }' "$work/packets.csv")
+  echo "0,$((last_ms + 20)),2,0,0,0" >>"$work/packets_off_unit.csv"
   COMMAND=receive start_listen receive -o "$work/session.xdf"
-  "$cli" send "$work/packets.csv" --to "127.0.0.1:$port" --speed 10 2>"$work/send.err" || fail "send failed"
-  wait_accepted receive "$rows"
+  "$cli" send "$work/packets_off_unit.csv" --to "127.0.0.1:$port" --speed 10 2>"$work/send.err" || fail "send failed"
+  wait_accepted receive "$((rows + 1))"
   kill -INT "$listen_pid"
   wait "$listen_pid" || fail "receive exited with $?"
   listen_pid=
+  grep -q '^presentpostures: 1 packets not recorded: quaternion norm not within 0.001 of 1$' "$work/receive.err" ||
+    fail "receive did not report the packet it did not record"
   "$cli" replay "$work/session.xdf" --out "$work/replay" >"$work/replay.out" 2>"$work/replay.err" ||
     fail "replay of the received log failed: $(cat "$work/replay.err")"
   grep -q "watch-only session: 2 watches" "$work/replay.out" || fail "replay did not report a watch-only session"
