@@ -561,6 +561,9 @@ void run(const ReplayCommandOptions& options) {
   for (std::size_t s = 0; s < setups.size(); ++s) missing[to_string(setups[s])] = replay.missing()[s];
   report["frames_without_trace"] = missing;
 
+  // Table I and the truth errors go to stdout only once every output is
+  // committed: a run that fails prints no table.
+  std::string printed;
   // Without one tracked Kinect joint the traces rest on positions the Kinect
   // itself marks as guesses: no table, and the report says why.
   const auto& lengths_found = replay.bone_lengths().length;
@@ -569,15 +572,16 @@ void run(const ReplayCommandOptions& options) {
   if (board && !any_tracked) {
     const char* reason =
         "the session's Kinect body has no tracked joint (no frame with both ends of a bone tracked)";
-    std::printf("Table I: not computed: %s\n", reason);
+    append_printf(printed, "Table I: not computed: %s\n", reason);
     report["table1"] = nullptr;
     report["table1_refusal"] = reason;
   }
   if (board && any_tracked) {
     nlohmann::json table = nlohmann::json::object();
-    std::printf("Table I: distance of the large rectangle and circle traces to the ground truth [cm]\n");
-    std::printf("%-6s %-10s %9s %9s %13s %13s %8s\n", "setup", "shape", "fit_mean", "fit_std",
-                "coverage_mean", "coverage_std", "points");
+    append_printf(printed,
+                  "Table I: distance of the large rectangle and circle traces to the ground truth [cm]\n");
+    append_printf(printed, "%-6s %-10s %9s %9s %13s %13s %8s\n", "setup", "shape", "fit_mean", "fit_std",
+                  "coverage_mean", "coverage_std", "points");
     for (std::size_t s = 0; s < setups.size(); ++s) {
       nlohmann::json entry = nlohmann::json::object();
       for (const auto& [shape, value] : replay.table()[s]) {
@@ -585,8 +589,8 @@ void run(const ReplayCommandOptions& options) {
         const std::string name = shape == BoardShapeId::large_rectangle ? "rectangle" : "circle";
         if (!value.metrics) {
           entry[name] = {{"trace_points", value.trace_points}};
-          std::printf("%-6s %-10s no trace points in the shape's windows\n", to_string(setups[s]),
-                      name.c_str());
+          append_printf(printed, "%-6s %-10s no trace points in the shape's windows\n", to_string(setups[s]),
+                        name.c_str());
           continue;
         }
         const auto& m = *value.metrics;
@@ -598,9 +602,9 @@ void run(const ReplayCommandOptions& options) {
                        {"fit_p95_cm", 100 * m.shape_fit.p95},
                        {"fit_max_cm", 100 * m.shape_fit.max},
                        {"trace_points", value.trace_points}};
-        std::printf("%-6s %-10s %9.2f %9.2f %13.2f %13.2f %8zu\n", to_string(setups[s]), name.c_str(),
-                    100 * m.shape_fit.mean, 100 * m.shape_fit.std_dev, 100 * m.shape_coverage.mean,
-                    100 * m.shape_coverage.std_dev, value.trace_points);
+        append_printf(printed, "%-6s %-10s %9.2f %9.2f %13.2f %13.2f %8zu\n", to_string(setups[s]),
+                      name.c_str(), 100 * m.shape_fit.mean, 100 * m.shape_fit.std_dev,
+                      100 * m.shape_coverage.mean, 100 * m.shape_coverage.std_dev, value.trace_points);
       }
       table[to_string(setups[s])] = entry;
     }
@@ -634,10 +638,11 @@ void run(const ReplayCommandOptions& options) {
   }
   if (truth) {
     nlohmann::json errors = nlohmann::json::object();
-    std::printf("wrist trace against %s [cm]; writing: the true wrist within %.2f m of the board plane\n",
-                options.truth.c_str(), writing_max_height_m);
-    std::printf("%-6s %-17s %7s %8s %8s %8s %8s\n", "setup", "frames", "count", "mean", "median", "p95",
-                "max");
+    append_printf(printed,
+                  "wrist trace against %s [cm]; writing: the true wrist within %.2f m of the board plane\n",
+                  options.truth.c_str(), writing_max_height_m);
+    append_printf(printed, "%-6s %-17s %7s %8s %8s %8s %8s\n", "setup", "frames", "count", "mean", "median",
+                  "p95", "max");
     for (std::size_t s = 0; s < setups.size(); ++s) {
       const auto writing = summarize_distances(writing_errors[s]);
       const auto calibrated = summarize_distances(calibrated_errors[s]);
@@ -646,8 +651,9 @@ void run(const ReplayCommandOptions& options) {
       for (const auto& [name, summary] :
            {std::pair{"writing", writing}, std::pair{"after_calibration", calibrated}})
         if (summary)
-          std::printf("%-6s %-17s %7zu %8.2f %8.2f %8.2f %8.2f\n", to_string(setups[s]), name, summary->count,
-                      100 * summary->mean, 100 * summary->median, 100 * summary->p95, 100 * summary->max);
+          append_printf(printed, "%-6s %-17s %7zu %8.2f %8.2f %8.2f %8.2f\n", to_string(setups[s]), name,
+                        summary->count, 100 * summary->mean, 100 * summary->median, 100 * summary->p95,
+                        100 * summary->max);
     }
     report["truth_error"] = {{"file", options.truth},
                              {"writing_max_height_m", writing_max_height_m},
@@ -667,6 +673,7 @@ void run(const ReplayCommandOptions& options) {
     }
   }
   report.update(extras.finish(replay));
+  printed += extras.printed();
   OutputFile report_file(options.out + "/report.json");
   report_file.write(report.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
   // Every output is complete: only now do they replace what the directory held.
@@ -675,7 +682,9 @@ void run(const ReplayCommandOptions& options) {
     bvh_files[s]->commit();
   }
   if (svg) svg->commit();
+  extras.commit();
   report_file.commit();
+  std::fputs(printed.c_str(), stdout);
   std::fflush(stdout);
   if (options.strict)
     for (const auto& d : replay.diagnostics())

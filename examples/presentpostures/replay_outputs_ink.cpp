@@ -5,7 +5,6 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
-#include <fstream>
 #include <iostream>
 #include <limits>
 #include <presentpostures/io/inkml.hpp>
@@ -13,6 +12,7 @@
 #include <presentpostures/metrics.hpp>
 #include <sstream>
 
+#include "output.hpp"
 #include "viewer_page.hpp"
 
 namespace presentpostures::cli {
@@ -144,6 +144,9 @@ struct ReplayExtras::State {
   std::vector<std::vector<std::uint8_t>> positions;  // per setup
   std::vector<std::uint8_t> states;
   const Skeleton<double>* skeleton = nullptr;
+  // Written by finish(), renamed into place by commit().
+  std::vector<std::unique_ptr<OutputStream>> outputs;
+  std::string printed;
 };
 
 ReplayExtras::ReplayExtras(const pipeline::Replay& replay, std::vector<Setup> setups,
@@ -216,19 +219,16 @@ nlohmann::json ReplayExtras::finish(const pipeline::Replay& replay) {
       if (events.pattern)
         for (const auto& shape : events.pattern->shapes) pattern.push_back(shape.board_points);
       const std::string name = to_string(st.setups[st.ink_setup]);
-      std::ofstream inkml(st.options.out + "/ink.inkml");
-      io::write_inkml(inkml, strokes, "presentpostures replay, setup " + name);
-      std::ofstream svg(st.options.out + "/ink.svg");
-      io::write_svg_ink(svg, pattern, strokes, "ink (setup " + name + ")");
-      inkml.close();
-      svg.close();
-      if (!inkml || !svg) throw std::runtime_error("writing the ink files in " + st.options.out + " failed");
-      std::printf("ink (setup %s): %zu strokes", name.c_str(), strokes.size());
+      st.outputs.push_back(std::make_unique<OutputStream>(st.options.out + "/ink.inkml"));
+      io::write_inkml(st.outputs.back()->stream(), strokes, "presentpostures replay, setup " + name);
+      st.outputs.push_back(std::make_unique<OutputStream>(st.options.out + "/ink.svg"));
+      io::write_svg_ink(st.outputs.back()->stream(), pattern, strokes, "ink (setup " + name + ")");
+      append_printf(st.printed, "ink (setup %s): %zu strokes", name.c_str(), strokes.size());
       if (ink.contains("pen_down_precision"))
-        std::printf(" (%zu drawing windows), pen-down precision %.3f recall %.3f",
-                    events.shape_windows.size(), ink["pen_down_precision"].get<double>(),
-                    ink["pen_down_recall"].get<double>());
-      std::printf("; ink.inkml, ink.svg\n");
+        append_printf(st.printed, " (%zu drawing windows), pen-down precision %.3f recall %.3f",
+                      events.shape_windows.size(), ink["pen_down_precision"].get<double>(),
+                      ink["pen_down_recall"].get<double>());
+      append_printf(st.printed, "; ink.inkml, ink.svg\n");
     }
     report["ink"] = ink;
   }
@@ -285,10 +285,8 @@ nlohmann::json ReplayExtras::finish(const pipeline::Replay& replay) {
     report["viewer"] = {{"written", false}, {"reason", why_not}};
     return report;
   }
-  std::ofstream html(st.options.out + "/viewer.html", std::ios::binary);
-  html << *page;
-  html.close();
-  if (!html) throw std::runtime_error("writing " + st.options.out + "/viewer.html failed");
+  st.outputs.push_back(std::make_unique<OutputStream>(st.options.out + "/viewer.html"));
+  st.outputs.back()->stream() << *page;
   report["viewer"] = {{"written", true},
                       {"file", "viewer.html"},
                       {"bytes", page->size()},
@@ -296,5 +294,11 @@ nlohmann::json ReplayExtras::finish(const pipeline::Replay& replay) {
                       {"frame_ms", data["frame_ms"]}};
   return report;
 }
+
+void ReplayExtras::commit() {
+  for (auto& output : state_->outputs) output->commit();
+}
+
+const std::string& ReplayExtras::printed() const { return state_->printed; }
 
 }  // namespace presentpostures::cli

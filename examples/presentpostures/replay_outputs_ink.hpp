@@ -29,8 +29,13 @@ class ReplayExtras {
   ReplayExtras(const pipeline::Replay& replay, std::vector<Setup> setups, ReplayExtrasOptions options);
   ~ReplayExtras();
   void frame(const pipeline::ReplayFrame& frame);
-  /// After replay.run(): writes the files; returns what goes into report.json ("ink", "viewer").
+  /// After replay.run(): writes the files, staged (output.hpp) until commit(); returns what goes
+  /// into report.json ("ink", "viewer").
   nlohmann::json finish(const pipeline::Replay& replay);
+  /// Renames the files finish() wrote into place (after every other output is complete).
+  void commit();
+  /// The lines for stdout (the ink summary), to print once the outputs are committed.
+  const std::string& printed() const;
 
  private:
   struct State;

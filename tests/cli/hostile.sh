@@ -170,6 +170,37 @@ outputs)
   # Low: replay --out FILE exits 2 with one line, not a raw filesystem error.
   echo x >"$work/file"
   expect 2 '--out .*file exists and is not a directory' replay "$bundled" --out "$work/file"
+  expect 1 'cannot create the directory' replay "$bundled" --out "$work/file/sub"
+  [ ! -s "$work/out" ] || fail "replay --out FILE/sub printed: $(head -c 200 "$work/out")"
+  # replay prints Table I only once its outputs are committed: report.json cannot be written (a
+  # directory is in its place), which fails the run after the table is computed: no Table I, no file.
+  mkdir -p "$work/blocked/report.json"
+  rc=0
+  "$cli" replay "$bundled" --setup K --out "$work/blocked" >"$work/out" 2>"$work/err" || rc=$?
+  [ "$rc" -eq 2 ] || fail "replay with report.json blocked: exit $rc, expected 2"
+  grep -q 'report.json is a directory, not an output file' "$work/err" || fail "replay blocked: $(tail -2 "$work/err")"
+  [ ! -s "$work/out" ] || fail "a failed replay printed: $(head -c 300 "$work/out")"
+  [ "$(ls -A "$work/blocked")" = report.json ] || fail "a failed replay left files: $(ls -A "$work/blocked")"
+  echo "ok: replay with report.json blocked prints nothing"
+  # receive writes its log as packets arrive (not staged: a recording must survive SIGKILL), so its
+  # output is checked as a stream: a directory is refused, a symlink, device or FIFO written through
+  # and never replaced.
+  mkdir "$work/log_dir"
+  expect 2 '-o .*log_dir is a directory, not an output file' receive --bind 127.0.0.1 --port 0 -o "$work/log_dir"
+  [ -z "$(ls -A "$work/log_dir")" ] || fail "receive -o DIR wrote into it"
+  ln -s log_target.xdf "$work/log_link.xdf"
+  expect 0 '' receive --bind 127.0.0.1 --port 0 --duration-s 0.2 -o "$work/log_link.xdf"
+  [ -L "$work/log_link.xdf" ] || fail "receive -o replaced the symlink"
+  [ "$(head -c 4 "$work/log_target.xdf")" = "XDF:" ] || fail "receive -o did not write through the symlink"
+  expect 0 '' receive --bind 127.0.0.1 --port 0 --duration-s 0.2 -o /dev/null
+  [ -c /dev/null ] || fail "receive -o /dev/null replaced the device"
+  mkfifo "$work/log_fifo"
+  cat "$work/log_fifo" >"$work/from_log_fifo" &
+  reader=$!
+  expect 0 '' receive --bind 127.0.0.1 --port 0 --duration-s 0.2 -o "$work/log_fifo"
+  wait "$reader"
+  [ -p "$work/log_fifo" ] || fail "receive -o replaced the FIFO"
+  "$cli" info "$work/from_log_fifo" >"$work/info.out" 2>&1 || fail "the log through the FIFO: $(cat "$work/info.out")"
   ;;
 sessions)
   # 2. Two watch samples 1e5 s apart: 1e7 frames refused before any is made (was 2.9 GB, bad_alloc).
