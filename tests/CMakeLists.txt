@@ -71,8 +71,9 @@ presentpostures_add_test(test_smartwatch_udp test_smartwatch_udp.cpp)
 find_package(Threads REQUIRED)
 presentpostures_add_test(test_udp_receiver test_udp_receiver.cpp LIBS Threads::Threads)
 if(TARGET presentpostures_cli)
-  # send -> listen over loopback, clean stops, malformed input exits 2, receive -> replay (cli/send_listen.sh).
-  foreach(mode roundtrip signals malformed replay)
+  # send -> listen over loopback, clean stops, malformed input exits 2, receive -> replay, the 1 Hz report
+  # bounded with 300 sensors (cli/send_listen.sh).
+  foreach(mode roundtrip signals malformed replay many_sensors)
     add_test(NAME cli_send_listen_${mode}
              COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/send_listen.sh $<TARGET_FILE:presentpostures_cli>
                      ${PRESENTPOSTURES_TEST_DATA_DIR}/android_rotvec_digit0.csv ${mode})

@@ -4,6 +4,7 @@
 #   send_listen.sh CLI ANDROID_CSV signals     listen stops cleanly on SIGTERM, SIGINT and --duration-s
 #   send_listen.sh CLI ANDROID_CSV malformed   malformed PACKETS.csv and options exit 2 naming the position
 #   send_listen.sh CLI ANDROID_CSV replay      receive a session log, replay it (watch-only: orientations)
+#   send_listen.sh CLI ANDROID_CSV many_sensors  300 sensors from one sender: the 1 Hz report stays bounded
 set -euo pipefail
 cli=$1
 android=$2
@@ -159,8 +160,34 @@ replay)
   done
   ls "$work/replay"/trace_*.csv >/dev/null 2>&1 && fail "a watch-only replay wrote traces"
   ;;
+many_sensors)
+  # 300 distinct sensors from one loopback sender, 3 packets each, sensor after sensor (so each is
+  # admitted by the default run of 3 plausible packets, 4 ms apart at --speed 10): the once-a-second
+  # report stays within its documented bound, a header line, at most 16 sensor lines and one line
+  # "... and N more sensors" (docs/robustness.md), whatever the number of sensors.
+  awk 'BEGIN { print "sensor_id,timestamp_ms,w,x,y,z"
+               for (s = 0; s < 300; ++s) for (k = 0; k < 3; ++k) print s "," 20 * k ",1,0,0,0" }' >"$work/many.csv"
+  start_listen many --max-sensors 400
+  "$cli" send "$work/many.csv" --to "127.0.0.1:$port" --speed 10 2>"$work/send.err" || fail "send failed"
+  wait_accepted many 900
+  kill -INT "$listen_pid"
+  finish_listen many
+  [ "$(($(wc -l <"$work/many.out") - 1))" -eq 900 ] || fail "listen printed $(wc -l <"$work/many.out") lines, not 1 + 900"
+  # Per report: the lines indented under its header line.
+  read -r reports worst last < <(awk '/^\[[0-9.]+ s\] / { if (n > worst) worst = n; n = 0; open = 1; ++reports; next }
+      open && /^  / { ++n; next }
+      { if (n > worst) worst = n; if (open) last = n; n = 0; open = 0 }
+      END { if (n > worst) worst = n; if (open) last = n; print reports + 0, worst + 0, last + 0 }' "$work/many.err")
+  [ "$reports" -ge 1 ] || fail "no periodic report"
+  [ "$worst" -le 17 ] || fail "a report has $worst sensor lines (bound: 16 and one '... and N more')"
+  [ "$last" -eq 17 ] || fail "the last report has $last sensor lines, expected the full 17"
+  grep -q '^\[[0-9.]* s\] 300 sensors, 900 packets' "$work/many.err" || fail "the report does not count 300 sensors"
+  grep -q '^  \.\.\. and 284 more sensors$' "$work/many.err" || fail "no '... and 284 more sensors' line"
+  longest=$(awk '/^\[[0-9.]+ s\] |^  / { if (length($0) > m) m = length($0) } END { print m + 0 }' "$work/many.err")
+  [ "$longest" -le 200 ] || fail "a report line of $longest bytes"
+  ;;
 *)
-  echo "usage: send_listen.sh CLI ANDROID_CSV roundtrip|signals|malformed|replay" >&2
+  echo "usage: send_listen.sh CLI ANDROID_CSV roundtrip|signals|malformed|replay|many_sensors" >&2
   exit 2
   ;;
 esac
