@@ -55,21 +55,25 @@ udp_port_of() {
 oscdump_pid=$!
 pids+=("$oscdump_pid")
 vmc_port=
-for _ in $(seq 300); do
+for _ in $(seq 600); do
   vmc_port=$(udp_port_of "$oscdump_pid") && break
   sleep 0.1
 done
 [ -n "$vmc_port" ] || fail "oscdump did not bind a port"
 
+# live.err exists before live starts (live only appends to it): polling it never races the child's
+# own redirection (sed on a missing file fails, and set -e ends the test).
+: >"$work/live.err"
 "$cli" live --bind 127.0.0.1 --watch-port 0 --kinect-port 0 --vmc "127.0.0.1:$vmc_port" --record "$work/live.xdf" \
-  --out "$work/live" --countdown-s 1 --pose-s 1 2>"$work/live.err" &
+  --out "$work/live" --countdown-s 1 --pose-s 1 2>>"$work/live.err" &
 live_pid=$!
 pids+=("$live_pid")
 watch_port= kinect_port=
-for _ in $(seq 300); do
+for _ in $(seq 600); do  # 60 s: generous on a loaded machine
   watch_port=$(sed -n 's/.*udp receiver on 127\.0\.0\.1:\([0-9][0-9]*\).*/\1/p' "$work/live.err")
   kinect_port=$(sed -n 's/.*KinectV2-OSC receiver on 127\.0\.0\.1:\([0-9][0-9]*\).*/\1/p' "$work/live.err")
   [ -n "$watch_port" ] && [ -n "$kinect_port" ] && break
+  kill -0 "$live_pid" 2>/dev/null || fail "live exited before reporting its ports"
   sleep 0.1
 done
 [ -n "$watch_port" ] && [ -n "$kinect_port" ] || fail "live did not report its ports"
