@@ -78,6 +78,7 @@ void run(const CalibrateOptions& options) {
       ++skipped;
       continue;
     }
+    if (wxyz[0] == 0 && wxyz[1] == 0 && wxyz[2] == 0 && wxyz[3] == 0) csv.fail_row("zero quaternion");
     csv.check_unit_quaternion(wxyz, {q_index[0], q_index[1], q_index[2], q_index[3]});
     const Quaterniond q = from_wxyz(wxyz[0], wxyz[1], wxyz[2], wxyz[3]);
     if (t >= align_begin && t <= align_end) align_samples.push_back(q.normalized());

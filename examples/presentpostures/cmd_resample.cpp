@@ -77,6 +77,13 @@ void append_number(std::string& out, double value) {
   out += buffer;
 }
 
+/// The row's w,x,y,z fields as written, for a message.
+std::string csv_row_values(const io::CsvReader& csv) {
+  std::string text;
+  for (std::size_t i = 1; i <= 4; ++i) text += (i > 1 ? "," : "") + io::printable_excerpt(csv.field(i));
+  return text;
+}
+
 OrientationSeriesd read_samples(const std::string& path) {
   std::ifstream file(path);
   if (!file) throw InputError({path, std::nullopt, std::nullopt, std::nullopt}, "cannot open file");
@@ -86,17 +93,21 @@ OrientationSeriesd read_samples(const std::string& path) {
   while (csv.next_row()) {
     const Nanoseconds t = csv.time_ms(0);
     const std::array<double, 4> wxyz{csv.number(1), csv.number(2), csv.number(3), csv.number(4)};
-    // Finite and within 1e-3 of unit (float data), so push() neither refuses nor rescales it.
-    csv.check_unit_quaternion(wxyz, {1, 2, 3, 4});
-    switch (series.push(t, from_wxyz(wxyz[0], wxyz[1], wxyz[2], wxyz[3]))) {
+    const Quaterniond q = from_wxyz(wxyz[0], wxyz[1], wxyz[2], wxyz[3]);
+    switch (series.push(t, q)) {
       case SampleStatus::accepted: break;
-      case SampleStatus::not_finite:
-      case SampleStatus::zero: PRESENTPOSTURES_ASSERT(false, "checked by check_unit_quaternion"); break;
+      case SampleStatus::not_finite: csv.fail_row("NaN or infinite quaternion");
+      case SampleStatus::zero:
+        csv.fail_row(q.coeffs().isZero(0)
+                         ? std::string("zero quaternion")
+                         : "quaternion (" + csv_row_values(csv) + ") is too small or too large to normalise");
       case SampleStatus::duplicate_time: csv.fail_row("duplicate time " + exact_ms(t) + " ms");
       case SampleStatus::out_of_order:
         csv.fail_row("time " + exact_ms(t) +
                      " ms is earlier than the previous sample's (rows must be sorted)");
     }
+    // A rotation within 1e-3 of unit (float data), not just any quaternion push() can normalise.
+    csv.check_unit_quaternion(wxyz, {1, 2, 3, 4});
   }
   return series;
 }

@@ -71,13 +71,12 @@ files)
   [ "$(wc -c <"$work/err")" -lt 300 ] || fail "error line for a 100 kB field is $(wc -c <"$work/err") bytes"
   printf 'x,y\n1\001\033,2\n' >"$work/control.csv"
   expect 2 "control.csv:2:1: not a number: '1\\\\x01\\\\x1B'" metrics "$work/control.csv" --truth "$adv/origin.csv"
-  # Low: a tiny quaternion is not "zero": its norm is named (computed by scaled arithmetic).
+  # Low: a tiny quaternion is not "zero".
   printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,1e-320,0,0,0\n' >"$work/tiny.csv"
-  expect 2 "tiny.csv:3:2: quaternion \\(1e-320,0,0,0\\): quaternion norm 1e-320 is not within 0.001 of 1" \
+  expect 2 "tiny.csv:3: quaternion \\(1e-320,0,0,0\\) is too small or too large to normalise" \
     resample "$work/tiny.csv" --frame-ms 5
   printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,0,0,0,0\n' >"$work/zero.csv"
-  expect 2 "zero.csv:3:2: quaternion \\(0,0,0,0\\): quaternion norm 0 is not within 0.001 of 1" \
-    resample "$work/zero.csv" --frame-ms 5
+  expect 2 "zero.csv:3: zero quaternion" resample "$work/zero.csv" --frame-ms 5
   # Watch quaternions are rotations within 1e-3 of unit (float data), checked where they enter:
   # a norm of 1.002 was normalised silently; 1.0009 (5-digit text, float rounding) is accepted.
   printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,1.002,0,0,0\n' >"$work/norm.csv"
@@ -85,8 +84,9 @@ files)
     resample "$work/norm.csv" --frame-ms 5
   printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,1.0009,0,0,0\n' >"$work/near.csv"
   expect 0 '' resample "$work/near.csv" --frame-ms 5
-  printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,inf,0,0,0\n' >"$work/inf.csv"
-  expect 2 "inf.csv:3:2: quaternion \\(inf,0,0,0\\): quaternion is not finite" resample "$work/inf.csv" --frame-ms 5
+  printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,0.5,0,0,1e300\n' >"$work/huge.csv"
+  expect 2 "huge.csv:3:2: quaternion \\(0.5,0,0,1e300\\): quaternion norm 1e\\+300 is not within 0.001 of 1" \
+    resample "$work/huge.csv" --frame-ms 5
   # calibrate: the same check (NaN rows are still skipped and counted, as documented).
   printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,nan,nan,nan,nan\n20,0,2,0,0\n' >"$work/cal_norm.csv"
   expect 2 "cal_norm.csv:4:2: quaternion \\(0,2,0,0\\): quaternion norm 2 is not within 0.001 of 1" \
