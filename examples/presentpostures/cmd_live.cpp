@@ -498,11 +498,23 @@ void run(const LiveCommandOptions& options) {
       sample.relative_time_ticks = osc.receive_time.count() / 100;  // no sensor time: the receive time
       sample.tracking_id = body.tracking_id;
       for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-        sample.joints[j].position_m = body.joints[j].camera_position_m;
+        const auto& p = body.joints[j].camera_position_m;
+        const auto in_range = [](double v) { return std::fabs(v) <= io::InputLimits::max_position_m; };
+        // A joint that did not arrive (NaN above) is recorded as the SDK reports one it does not
+        // track: NotTracked at 0 without orientation, since the session log reader refuses a NaN
+        // or out-of-range position and live --record never writes a file its reader refuses.
+        if (!((osc.joints_received >> j) & 1u) || !in_range(p[0]) || !in_range(p[1]) || !in_range(p[2])) {
+          sample.joints[j].orientation_wxyz = {0, 0, 0, 0};
+          continue;
+        }
+        sample.joints[j].position_m = p;
         // Derived from the positions (the format has none); zero where there is none.
         const auto& q = body.joints[j].orientation_xyzw;
-        sample.joints[j].orientation_wxyz =
-            q ? std::array<double, 4>{(*q)[3], (*q)[0], (*q)[1], (*q)[2]} : std::array<double, 4>{0, 0, 0, 0};
+        const bool rotation = q && io::is_unit_quaternion((*q)[3], (*q)[0], (*q)[1], (*q)[2],
+                                                          io::InputLimits::quaternion_norm_tolerance);
+        sample.joints[j].orientation_wxyz = rotation
+                                                ? std::array<double, 4>{(*q)[3], (*q)[0], (*q)[1], (*q)[2]}
+                                                : std::array<double, 4>{0, 0, 0, 0};
         sample.joints[j].tracking_state = static_cast<std::uint8_t>(body.joints[j].tracking_state);
       }
       log->write_kinect(sample);

@@ -10,8 +10,9 @@
 #   is the live wrist trace of the same frame; the recording replays with
 #   `replay`, whose trace is compared with the live one: replay.hpp is not yet
 #   the online pipeline (three passes, final clock fit, the Kinect times through
-#   its clock fit), so the traces are not equal; bound: worst 3 cm over more than
-#   1000 common frames (measured: mean 1.2 cm, worst 2.0 cm, docs/live-io.md).
+#   its clock fit), so the traces are not equal; bounds over more than 1000
+#   common frames: mean 2 cm, 99th percentile 3 cm, worst 10 cm (measured: mean
+#   1.2 cm, worst 2.0 cm idle, 4.4 cm under load; docs/live-io.md).
 #   live_loopback.sh CLI OSCDUMP SESSION.xdf
 set -euo pipefail
 cli=$1
@@ -154,13 +155,22 @@ cat "$work/pose_summary.txt"
 # The recording replays; its fused trace against the live one at the same frame times.
 "$cli" replay "$work/live.xdf" --setup fused --out "$work/replay" >"$work/replay.out" 2>"$work/replay.err" ||
   fail "replay of the live recording failed"
+# Bounds: mean 2 cm and 99th percentile 3 cm, worst 10 cm. On a loaded machine live emits up to a
+# quarter of its frames at the deadline (530 of 1892 with load 7 on 2 cores), and one such frame
+# differed by 4.4 cm while the mean stayed 1.2 cm: a single-frame bound of 3 cm failed 1 run in 20.
 awk -F, 'NR == FNR { if (FNR > 1 && $2 != "nan") live[$1] = $2 " " $3 " " $4; next }
   FNR > 1 && $2 != "nan" && ($1 in live) { split(live[$1], w, " "); ++n
-    d = sqrt(($2 - w[1])^2 + ($3 - w[2])^2 + ($4 - w[3])^2); sum += d; if (d > worst) worst = d; if (d == 0) ++equal }
+    d = sqrt(($2 - w[1])^2 + ($3 - w[2])^2 + ($4 - w[3])^2); print d >"/dev/stderr"; sum += d; if (d > worst) worst = d; if (d == 0) ++equal }
   END { if (n == 0) { print "replay vs live: no common frames"; exit 1 }
-        printf "replay vs live (fused wrist): %d common frames, %d equal, mean %.4f m, worst %.4f m\n", n, equal, sum / n, worst
-        exit !(n > 1000 && worst < 0.03) }' \
-  "$work/live/trace_fused.csv" "$work/replay/trace_fused.csv" >"$work/replay_summary.txt" ||
+        printf "%d %d %.6f %.6f\n", n, equal, sum / n, worst }' \
+  "$work/live/trace_fused.csv" "$work/replay/trace_fused.csv" >"$work/replay_stats.txt" 2>"$work/replay_d.txt" ||
+  fail "replay trace: $(cat "$work/replay_stats.txt")"
+read -r n equal mean worst <"$work/replay_stats.txt"
+p99=$(sort -g "$work/replay_d.txt" | awk -v n="$n" 'NR == int(0.99 * n + 0.999) { print; exit }')
+printf "replay vs live (fused wrist): %d common frames, %d equal, mean %.4f m, p99 %.4f m, worst %.4f m\n" \
+  "$n" "$equal" "$mean" "$p99" "$worst" >"$work/replay_summary.txt"
+awk -v n="$n" -v mean="$mean" -v p99="$p99" -v worst="$worst" \
+  'BEGIN { exit !(n > 1000 && mean < 0.02 && p99 < 0.03 && worst < 0.10) }' ||
   fail "replay trace: $(cat "$work/replay_summary.txt")"
 cat "$work/replay_summary.txt"
 echo "PASS"
