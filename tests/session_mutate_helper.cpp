@@ -18,6 +18,7 @@
 //   own_shapes     the board lists two shapes of its own besides the paper's four: own_square (the
 //                  large rectangle again, every large_rectangle window repeated for it) and
 //                  poster_ring (a 2.5 m circle, never drawn)
+//   watch_norm     the 5th watch sample's quaternion times 1.002 (norm 1.002: not unit within 1e-3)
 // Exit status 0, or 1 with a message (an input it cannot read, an unknown mutation).
 
 #include <cstdio>
@@ -81,11 +82,15 @@ int main(int argc, char** argv) {
     io::SessionLogReader reader(in, argv[1]);
     io::SessionLogWriter writer(argv[2], "mutated copy");
     bool event_done = false;
-    std::size_t kinect_index = 0;
+    std::size_t kinect_index = 0, watch_index = 0;
     while (const auto record = reader.next()) {
       if (const auto* w = std::get_if<io::WatchSample>(&record->data)) {
+        io::WatchSample sample = *w;
+        if (mutation == "watch_norm" && watch_index == 4)
+          for (float& c : sample.wxyz) c *= 1.002f;
+        ++watch_index;
         writer.write_watch(mutation == "source_utf8" ? std::string("\xFF") : record->stream->source,
-                           record->stream->sensor_id, *w);
+                           record->stream->sensor_id, sample);
       } else if (const auto* k = std::get_if<io::KinectBodySample>(&record->data)) {
         io::KinectBodySample body = *k;
         for (auto& joint : body.joints) {
@@ -132,7 +137,7 @@ int main(int argc, char** argv) {
     writer.close();
     const bool sample_mutation = mutation == "kinect_1e308" || mutation == "kinect_nan" ||
                                  mutation == "kinect_late" || mutation == "untracked" ||
-                                 mutation == "source_utf8";
+                                 mutation == "source_utf8" || mutation == "watch_norm";
     if (!event_done && !sample_mutation) {
       std::fprintf(stderr, "session_mutate_helper: mutation %s found nothing to change\n", mutation.c_str());
       return 1;

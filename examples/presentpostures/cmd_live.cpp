@@ -396,7 +396,7 @@ class CalibrationGuide {
 };
 
 nlohmann::json receiver_counts(const adapters::UdpReceiver& watches,
-                               const adapters::KinectOscReceiver& kinect) {
+                               const adapters::KinectOscReceiver& kinect, std::uint64_t not_recorded) {
   nlohmann::json watch_rejected, kinect_rejected;
   for (std::size_t r = 0; r < adapters::receive_rejection_count; ++r)
     watch_rejected[adapters::to_string(static_cast<adapters::ReceiveRejection>(r))] =
@@ -409,6 +409,7 @@ nlohmann::json receiver_counts(const adapters::UdpReceiver& watches,
           {"datagrams", watches.counters().datagrams},
           {"accepted", watches.counters().accepted},
           {"rejected", watch_rejected},
+          {"not_recorded", not_recorded},
           {"kinect_osc",
            {{"datagrams", k.datagrams},
             {"messages", k.messages},
@@ -475,6 +476,7 @@ void run(const LiveCommandOptions& options) {
     if (log) log->write_event(t, event.dump());
   };
   if (!options.record.empty()) {
+    refuse_directory_output(options.record, "--record");
     log.emplace(options.record, "steady_clock after each receive call (watches: " +
                                     std::string(adapters::to_string(watches.clock())) + ")");
     write_event(start, {{"event", "session_start"},
@@ -563,6 +565,7 @@ void run(const LiveCommandOptions& options) {
   };
 
   SourceText source_text;
+  std::uint64_t not_recorded = 0;  // watch packets not written to --record (not unit)
   const auto on_packet = [&](const adapters::ReceivedPacket& packet) {
     live.push_watch(packet.receive_time, packet.sensor, packet.sample);
     if (auto_roles) {
@@ -577,7 +580,12 @@ void run(const LiveCommandOptions& options) {
             break;
           }
     }
-    if (log) {
+    // Recorded only when the session log reader accepts it (within 1e-3 of unit, as receive).
+    if (log &&
+        !io::is_unit_quaternion(packet.sample.packet.w, packet.sample.packet.x, packet.sample.packet.y,
+                                packet.sample.packet.z, io::InputLimits::float_quaternion_norm_tolerance)) {
+      ++not_recorded;
+    } else if (log) {
       const adapters::SmartwatchPacket& wire = packet.sample.packet;
       io::WatchSample sample;
       sample.receive_time = packet.receive_time;
@@ -601,19 +609,30 @@ void run(const LiveCommandOptions& options) {
       sample.receive_time = osc.receive_time;
       sample.relative_time_ticks = osc.receive_time.count() / 100;  // no sensor time: the receive time
       sample.tracking_id = body.tracking_id;
-      // A joint that did not arrive is NaN here; the log takes finite positions only (io/validate.hpp):
-      // it gets the joint's last received position (zero before any), NotTracked.
+      // A joint that did not arrive (NaN here) or lies out of range: the log reader refuses such a
+      // position and live --record never writes a file its reader refuses, so it gets the joint's
+      // last recorded position (zero before any), NotTracked, without orientation.
       auto& last = last_position[body.tracking_id];
       for (std::size_t j = 0; j < kinect_v2::joint_count; ++j) {
-        const bool received = (osc.joints_received >> j) & 1u;
-        if (received) last[j] = body.joints[j].camera_position_m;
+        const auto& p = body.joints[j].camera_position_m;
+        const auto in_range = [](double v) { return std::fabs(v) <= io::InputLimits::max_position_m; };
+        const bool usable =
+            ((osc.joints_received >> j) & 1u) && in_range(p[0]) && in_range(p[1]) && in_range(p[2]);
+        if (usable) last[j] = p;
         sample.joints[j].position_m = last[j];
+        if (!usable) {
+          sample.joints[j].orientation_wxyz = {0, 0, 0, 0};
+          sample.joints[j].tracking_state = 0;
+          continue;
+        }
         // Derived from the positions (the format has none); zero where there is none.
         const auto& q = body.joints[j].orientation_xyzw;
-        sample.joints[j].orientation_wxyz =
-            q ? std::array<double, 4>{(*q)[3], (*q)[0], (*q)[1], (*q)[2]} : std::array<double, 4>{0, 0, 0, 0};
-        sample.joints[j].tracking_state =
-            received ? static_cast<std::uint8_t>(body.joints[j].tracking_state) : std::uint8_t{0};
+        const bool rotation = q && io::is_unit_quaternion((*q)[3], (*q)[0], (*q)[1], (*q)[2],
+                                                          io::InputLimits::quaternion_norm_tolerance);
+        sample.joints[j].orientation_wxyz = rotation
+                                                ? std::array<double, 4>{(*q)[3], (*q)[0], (*q)[1], (*q)[2]}
+                                                : std::array<double, 4>{0, 0, 0, 0};
+        sample.joints[j].tracking_state = static_cast<std::uint8_t>(body.joints[j].tracking_state);
       }
       log->write_kinect(sample);
     }
@@ -663,7 +682,7 @@ void run(const LiveCommandOptions& options) {
       std::fprintf(stderr, "%s\n", calibration.c_str());
       for (auto& sink : sinks)
         if (const std::string s = sink->status(); !s.empty()) std::fprintf(stderr, "  %s\n", s.c_str());
-      write_event(now, receiver_counts(watches, kinect));
+      write_event(now, receiver_counts(watches, kinect, not_recorded));
       last_status = now;
       last_frames_out = frames_out;
       last_kinect_frames = kinect_frames;
@@ -685,11 +704,15 @@ void run(const LiveCommandOptions& options) {
   for (auto& sink : sinks)
     if (const std::string s = sink->status(); !s.empty()) std::fprintf(stderr, "  %s\n", s.c_str());
   if (log) {
-    write_event(now, receiver_counts(watches, kinect));
+    write_event(now, receiver_counts(watches, kinect, not_recorded));
     write_event(now, {{"event", "session_end"}});
     log->close();
     std::fprintf(stderr, "presentpostures: wrote %s (%llu bytes)\n", options.record.c_str(),
                  static_cast<unsigned long long>(log->xdf().bytes_written()));
+    if (not_recorded > 0)
+      std::fprintf(
+          stderr, "presentpostures: %llu watch packets not recorded: quaternion norm not within 0.001 of 1\n",
+          static_cast<unsigned long long>(not_recorded));
   }
 }
 

@@ -18,6 +18,7 @@
 // written until the whole output is known: stdout gets it in one piece, -o
 // goes through a temporary file that is renamed into place.
 
+#include <array>
 #include <cinttypes>
 #include <cstdio>
 #include <fstream>
@@ -91,7 +92,8 @@ OrientationSeriesd read_samples(const std::string& path) {
   OrientationSeriesd series;
   while (csv.next_row()) {
     const Nanoseconds t = csv.time_ms(0);
-    const Quaterniond q = from_wxyz(csv.number(1), csv.number(2), csv.number(3), csv.number(4));
+    const std::array<double, 4> wxyz{csv.number(1), csv.number(2), csv.number(3), csv.number(4)};
+    const Quaterniond q = from_wxyz(wxyz[0], wxyz[1], wxyz[2], wxyz[3]);
     switch (series.push(t, q)) {
       case SampleStatus::accepted: break;
       case SampleStatus::not_finite: csv.fail_row("NaN or infinite quaternion");
@@ -104,6 +106,8 @@ OrientationSeriesd read_samples(const std::string& path) {
         csv.fail_row("time " + exact_ms(t) +
                      " ms is earlier than the previous sample's (rows must be sorted)");
     }
+    // A rotation within 1e-3 of unit (float data), not just any quaternion push() can normalise.
+    csv.check_unit_quaternion(wxyz, {1, 2, 3, 4});
   }
   return series;
 }

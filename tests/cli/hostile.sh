@@ -77,6 +77,23 @@ files)
     resample "$work/tiny.csv" --frame-ms 5
   printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,0,0,0,0\n' >"$work/zero.csv"
   expect 2 "zero.csv:3: zero quaternion" resample "$work/zero.csv" --frame-ms 5
+  # Watch quaternions are rotations within 1e-3 of unit (float data), checked where they enter:
+  # a norm of 1.002 was normalised silently; 1.0009 (5-digit text, float rounding) is accepted.
+  printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,1.002,0,0,0\n' >"$work/norm.csv"
+  expect 2 "norm.csv:3:2: quaternion \\(1.002,0,0,0\\): quaternion norm 1.002 is not within 0.001 of 1" \
+    resample "$work/norm.csv" --frame-ms 5
+  printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,1.0009,0,0,0\n' >"$work/near.csv"
+  expect 0 '' resample "$work/near.csv" --frame-ms 5
+  printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,0.5,0,0,1e300\n' >"$work/huge.csv"
+  expect 2 "huge.csv:3:2: quaternion \\(0.5,0,0,1e300\\): quaternion norm 1e\\+300 is not within 0.001 of 1" \
+    resample "$work/huge.csv" --frame-ms 5
+  # calibrate: the same check (NaN rows are still skipped and counted, as documented).
+  printf 't_ms,w,x,y,z\n0,1,0,0,0\n10,nan,nan,nan,nan\n20,0,2,0,0\n' >"$work/cal_norm.csv"
+  expect 2 "cal_norm.csv:4:2: quaternion \\(0,2,0,0\\): quaternion norm 2 is not within 0.001 of 1" \
+    calibrate "$work/cal_norm.csv" --align-ms 0,20 --pose-ms 0,20
+  printf 'q0,t_ms,qx,qy,qz\n1,0,0,0,0\n1,10,0,0,0\n0.5,20,0.5,0.5,0.6\n' >"$work/cal_columns.csv"
+  expect 2 "cal_columns.csv:4:1: quaternion \\(0.5,0.5,0.5,0.6\\): quaternion norm 1.05[0-9]+ is not within 0.001" \
+    calibrate "$work/cal_columns.csv" --quaternion-columns q0,qx,qy,qz --align-ms 0,20 --pose-ms 0,20
   ;;
 options)
   # CLI11's Range and PositiveNumber let NaN through: every floating option is checked finite.
@@ -153,6 +170,37 @@ outputs)
   # Low: replay --out FILE exits 2 with one line, not a raw filesystem error.
   echo x >"$work/file"
   expect 2 '--out .*file exists and is not a directory' replay "$bundled" --out "$work/file"
+  expect 1 'cannot create the directory' replay "$bundled" --out "$work/file/sub"
+  [ ! -s "$work/out" ] || fail "replay --out FILE/sub printed: $(head -c 200 "$work/out")"
+  # replay prints Table I only once its outputs are committed: report.json cannot be written (a
+  # directory is in its place), which fails the run after the table is computed: no Table I, no file.
+  mkdir -p "$work/blocked/report.json"
+  rc=0
+  "$cli" replay "$bundled" --setup K --out "$work/blocked" >"$work/out" 2>"$work/err" || rc=$?
+  [ "$rc" -eq 2 ] || fail "replay with report.json blocked: exit $rc, expected 2"
+  grep -q 'report.json is a directory, not an output file' "$work/err" || fail "replay blocked: $(tail -2 "$work/err")"
+  [ ! -s "$work/out" ] || fail "a failed replay printed: $(head -c 300 "$work/out")"
+  [ "$(ls -A "$work/blocked")" = report.json ] || fail "a failed replay left files: $(ls -A "$work/blocked")"
+  echo "ok: replay with report.json blocked prints nothing"
+  # receive writes its log as packets arrive (not staged: a recording must survive SIGKILL), so its
+  # output is checked as a stream: a directory is refused, a symlink, device or FIFO written through
+  # and never replaced.
+  mkdir "$work/log_dir"
+  expect 2 '-o .*log_dir is a directory, not an output file' receive --bind 127.0.0.1 --port 0 -o "$work/log_dir"
+  [ -z "$(ls -A "$work/log_dir")" ] || fail "receive -o DIR wrote into it"
+  ln -s log_target.xdf "$work/log_link.xdf"
+  expect 0 '' receive --bind 127.0.0.1 --port 0 --duration-s 0.2 -o "$work/log_link.xdf"
+  [ -L "$work/log_link.xdf" ] || fail "receive -o replaced the symlink"
+  [ "$(head -c 4 "$work/log_target.xdf")" = "XDF:" ] || fail "receive -o did not write through the symlink"
+  expect 0 '' receive --bind 127.0.0.1 --port 0 --duration-s 0.2 -o /dev/null
+  [ -c /dev/null ] || fail "receive -o /dev/null replaced the device"
+  mkfifo "$work/log_fifo"
+  cat "$work/log_fifo" >"$work/from_log_fifo" &
+  reader=$!
+  expect 0 '' receive --bind 127.0.0.1 --port 0 --duration-s 0.2 -o "$work/log_fifo"
+  wait "$reader"
+  [ -p "$work/log_fifo" ] || fail "receive -o replaced the FIFO"
+  "$cli" info "$work/from_log_fifo" >"$work/info.out" 2>&1 || fail "the log through the FIFO: $(cat "$work/info.out")"
   ;;
 sessions)
   # 2. Two watch samples 1e5 s apart: 1e7 frames refused before any is made (was 2.9 GB, bad_alloc).
@@ -184,6 +232,9 @@ sessions)
   # 4. Invalid UTF-8 in an event and in a stream header's XML.
   run_mutated event_utf8 2 'event_utf8.xdf \(byte [0-9]+\): event [0-9]+ of the chunk: invalid UTF-8 at byte 24'
   run_mutated source_utf8 2 'source_utf8.xdf \(byte [0-9]+\): XML is not valid UTF-8'
+  # A watch sample whose quaternion norm is 1.002 (not a rotation within 1e-3, float data): refused at
+  # the chunk and the sample, naming the stream (was normalised silently).
+  run_mutated watch_norm 2 'watch_norm.xdf \(byte [0-9]+\): watch sample [0-9]+ of the chunk \(192\.168\.0\.10[0-9]-[0-9]+\): quaternion norm 1\.00[12][0-9]* is not within 0\.001 of 1'
   # 5. A simulation truth without the offsets: no check for them, no undefined behaviour.
   run_mutated truth_partial 0 ''
   grep -q '"skew_ppm"' "$work/out_truth_partial/report.json" || fail "truth_partial: no clock check"
