@@ -120,6 +120,12 @@ if(TARGET presentpostures::metrics)
   # PRESENTPOSTURES_TEST_NANOFLANN_DIR at another directory holding a nanoflann.hpp to test that.
   set(PRESENTPOSTURES_TEST_NANOFLANN_DIR ${CMAKE_CURRENT_SOURCE_DIR}/nanoflann
       CACHE PATH "Directory of the nanoflann.hpp (1.5 or later) for test_metrics_nanoflann_1_5_api")
+  if(NOT EXISTS ${PRESENTPOSTURES_TEST_NANOFLANN_DIR}/nanoflann.hpp)
+    # A build directory configured before the header moved caches the old place.
+    message(STATUS "PresentPostures: no nanoflann.hpp in ${PRESENTPOSTURES_TEST_NANOFLANN_DIR}; using tests/nanoflann")
+    set(PRESENTPOSTURES_TEST_NANOFLANN_DIR ${CMAKE_CURRENT_SOURCE_DIR}/nanoflann CACHE PATH
+        "Directory of the nanoflann.hpp (1.5 or later) for test_metrics_nanoflann_1_5_api" FORCE)
+  endif()
   presentpostures_add_test(test_metrics_nanoflann_1_5_api test_metrics.cpp LIBS presentpostures::metrics)
   target_include_directories(test_metrics_nanoflann_1_5_api SYSTEM BEFORE PRIVATE ${PRESENTPOSTURES_TEST_NANOFLANN_DIR})
   target_compile_definitions(test_metrics_nanoflann_1_5_api PRIVATE PRESENTPOSTURES_TEST_NANOFLANN_1_5)
