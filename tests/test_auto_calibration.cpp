@@ -1,14 +1,14 @@
 #include <Eigen/SVD>
 #include <catch2/catch.hpp>
 #include <cmath>
-#include <fstream>
 #include <iostream>
 #include <limits>
 #include <presentpostures/auto_calibration.hpp>
 #include <random>
-#include <sstream>
 #include <string>
 #include <vector>
+
+#include "test_data_support.hpp"
 
 using namespace presentpostures;
 
@@ -69,27 +69,11 @@ double matrix_cost(const Window& window, const Quaterniond& world_q_earth, const
 
 // --- KERAAL recording (tests/data/README.md) ---------------------------------
 
-std::vector<std::vector<double>> read_rows(const std::string& name, std::size_t fields) {
-  std::ifstream file(std::string(PRESENTPOSTURES_TEST_DATA_DIR) + "/" + name);
-  REQUIRE(file.good());
-  std::vector<std::vector<double>> rows;
-  std::string line;
-  while (std::getline(file, line)) {
-    std::istringstream stream(line);
-    std::vector<double> row;
-    double value = 0;
-    while (stream >> value) row.push_back(value);
-    REQUIRE(row.size() == fields);
-    rows.push_back(row);
-  }
-  return rows;
-}
-
 struct Keraal {
   // Kinect: 25 joints x (x y z qw qx qy qz), scalar first (docs/skeleton-setups.md).
-  std::vector<std::vector<double>> kinect = read_rows("keraal_G3_kinect_ELK_P1T1.txt", 25 * 7);
+  std::vector<std::vector<double>> kinect = test::read_number_rows("keraal_G3_kinect_ELK_P1T1.txt", 25 * 7);
   // Vicon: 17 targets x (x y z then four quaternion numbers), mm, Z up.
-  std::vector<std::vector<double>> vicon = read_rows("keraal_G3_vicon_ELK_P1T1.txt", 17 * 7);
+  std::vector<std::vector<double>> vicon = test::read_number_rows("keraal_G3_vicon_ELK_P1T1.txt", 17 * 7);
 
   static constexpr int kWristLeft = 6;
   static constexpr int kLeftForearm = 1, kChest = 4, kLeftShoulder = 8;

@@ -6,23 +6,17 @@
 #include <algorithm>
 #include <catch2/catch.hpp>
 #include <cstdio>
-#include <fstream>
-#include <optional>
 #include <presentpostures/calibration.hpp>
-#include <presentpostures/io/csv.hpp>
 #include <presentpostures/pipeline/live.hpp>
 #include <presentpostures/quaternion.hpp>
-#include <sstream>
 #include <string>
 #include <vector>
+
+#include "test_data_support.hpp"
 
 using namespace presentpostures;
 
 namespace {
-
-std::string data_path(const std::string& name) {
-  return std::string(PRESENTPOSTURES_TEST_DATA_DIR) + "/" + name;
-}
 
 /// The range of spreads seen, for the printout.
 struct Range {
@@ -53,16 +47,8 @@ std::vector<Quaterniond> slice(const std::vector<Quaterniond>& q, std::size_t be
 /// does not depend on the component order (the same permutation of both
 /// quaternions keeps their dot product), but the README's order is used.
 std::vector<std::vector<Quaterniond>> keraal_vicon_orientations() {
-  std::ifstream file(data_path("keraal_G3_vicon_ELK_P1T1.txt"));
-  REQUIRE(file.good());
   std::vector<std::vector<Quaterniond>> targets(17);
-  std::string line;
-  while (std::getline(file, line)) {
-    std::istringstream stream(line);
-    std::vector<double> row;
-    double value = 0;
-    while (stream >> value) row.push_back(value);
-    REQUIRE(row.size() == 17 * 7);
+  for (const auto& row : test::read_number_rows("keraal_G3_vicon_ELK_P1T1.txt", 17 * 7)) {
     for (std::size_t t = 0; t < 17; ++t) {
       const double* c = &row[t * 7 + 3];
       targets[t].push_back(from_xyzw(c[0], c[1], c[2], c[3]).normalized());
@@ -101,21 +87,12 @@ TEST_CASE("the default pose limit: KERAAL's held exercise positions pass, its mo
 
 TEST_CASE("the default pose limit: a phone held still after its stroke passes, the stroke is refused",
           "[calibration][data]") {
-  std::ifstream file(data_path("android_rotvec_digit0.csv"));
-  REQUIRE(file);
-  io::CsvReader csv(file, "android_rotvec_digit0.csv");
-  csv.read_header();
-  const std::size_t t = csv.column("timestamp"), w = csv.column("quaternion_w"),
-                    x = csv.column("quaternion_x"), y = csv.column("quaternion_y"),
-                    z = csv.column("quaternion_z");
+  const test::AndroidRotationVector recording = test::read_android_rotation_vector();
   std::vector<Nanoseconds> times;  // since the first sample
   std::vector<Quaterniond> earth_q_sensor;
-  std::optional<Nanoseconds> first_time;
-  while (csv.next_row()) {
-    if (!first_time) first_time = csv.milliseconds(t);
-    times.push_back(csv.milliseconds(t) - *first_time);
-    earth_q_sensor.push_back(
-        from_wxyz(csv.number(w), csv.number(x), csv.number(y), csv.number(z)).normalized());
+  for (std::size_t i = 0; i < recording.times.size(); ++i) {
+    times.push_back(recording.times[i] - recording.times.front());
+    earth_q_sensor.push_back(recording.earth_q_sensor[i].normalized());
   }
   REQUIRE(times.size() == 267);
   // The hand draws the digit from 0.35 s to 2.65 s (gyroscope 0.7-2.4 rad/s)

@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include "test_data_support.hpp"
+
 using namespace presentpostures;
 using namespace std::chrono_literals;
 
@@ -654,15 +656,13 @@ TEST_CASE("a lagging channel is bounded by max_pending_frames and marked missing
 
 namespace {
 
-std::string data_path(const char* name) { return std::string(PRESENTPOSTURES_TEST_DATA_DIR) + "/" + name; }
-
 struct Recording {
   std::vector<Nanoseconds> times;
   std::vector<Quaterniond> q;  // NaN where the tracker lost the target
 };
 
 Recording read_broad() {
-  std::ifstream file(data_path("broad_07_fast_rotation_B.csv"));
+  std::ifstream file(test::data_path("broad_07_fast_rotation_B.csv"));
   REQUIRE(file);
   io::CsvReader csv(file, "broad_07_fast_rotation_B.csv");
   csv.read_header();
@@ -779,7 +779,7 @@ TEST_CASE("BROAD 285.7 Hz optical truth: downsample to irregular 30 Hz, resample
 
 TEST_CASE("Kinect RelativeTime ticks (laban): a dropped frame, through the 30 Hz grid", "[resample][data]") {
   EACH_KERNEL();
-  std::ifstream file(data_path("laban_kinect_drawlines.csv"));
+  std::ifstream file(test::data_path("laban_kinect_drawlines.csv"));
   REQUIRE(file);
   std::vector<Nanoseconds> times;
   std::string line;
@@ -832,21 +832,12 @@ TEST_CASE("Kinect RelativeTime ticks (laban): a dropped frame, through the 30 Hz
 TEST_CASE("Android rotation-vector timestamps (epoch ms, jitter) through grid and resampler",
           "[resample][data]") {
   EACH_KERNEL();
-  std::ifstream file(data_path("android_rotvec_digit0.csv"));
-  REQUIRE(file);
-  io::CsvReader csv(file, "android_rotvec_digit0.csv");
-  csv.read_header();
-  const std::size_t t = csv.column("timestamp"), w = csv.column("quaternion_w"),
-                    x = csv.column("quaternion_x"), y = csv.column("quaternion_y"),
-                    z = csv.column("quaternion_z");
+  const test::AndroidRotationVector recording = test::read_android_rotation_vector();
+  const std::vector<Nanoseconds>& times = recording.times;
+  const std::vector<Quaterniond>& raw = recording.earth_q_sensor;
   OrientationSeriesd series;
-  std::vector<Nanoseconds> times;
-  std::vector<Quaterniond> raw;
-  while (csv.next_row()) {
-    times.push_back(csv.milliseconds(t));
-    raw.push_back(from_wxyz(csv.number(w), csv.number(x), csv.number(y), csv.number(z)));
-    CHECK(series.push(times.back(), raw.back()) == SampleStatus::accepted);
-  }
+  for (std::size_t i = 0; i < times.size(); ++i)
+    CHECK(series.push(times[i], raw[i]) == SampleStatus::accepted);
   REQUIRE(series.size() == 267);
   Nanoseconds shortest = 1h, longest{};
   for (std::size_t i = 1; i < times.size(); ++i) {

@@ -15,18 +15,8 @@
 set -euo pipefail
 cli=$1
 python=$2
-work=$(mktemp -d)
-pids=()
-cleanup() {
-  for pid in "${pids[@]}"; do kill -KILL "$pid" 2>/dev/null || true; done
-  rm -rf "$work"
-}
-trap cleanup EXIT
-fail() {
-  echo "FAIL: $*" >&2
-  for f in "$work"/*.err; do [ -f "$f" ] && { echo "--- $f" >&2; tail -30 "$f" >&2; }; done
-  exit 1
-}
+# shellcheck source=child_processes.sh
+source "$(dirname "${BASH_SOURCE[0]}")/child_processes.sh"
 
 "$cli" simulate --seed 21 --setting 1 --duration-s 30 -o "$work/session.xdf" --truth "$work/truth.csv" \
   >"$work/simulate.out" 2>"$work/simulate.err" || fail "simulate failed"

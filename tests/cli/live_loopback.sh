@@ -18,18 +18,8 @@ set -euo pipefail
 cli=$1
 oscdump=$2
 session=$3
-work=$(mktemp -d)
-pids=()
-cleanup() {
-  for pid in "${pids[@]}"; do kill -KILL "$pid" 2>/dev/null || true; done
-  rm -rf "$work"
-}
-trap cleanup EXIT
-fail() {
-  echo "FAIL: $*" >&2
-  for f in "$work"/*.err; do [ -f "$f" ] && { echo "--- $f" >&2; tail -30 "$f" >&2; }; done
-  exit 1
-}
+# shellcheck source=child_processes.sh
+source "$(dirname "${BASH_SOURCE[0]}")/child_processes.sh"
 
 # The UDP port a process has bound (from /proc: its socket inode in /proc/net/udp).
 udp_port_of() {
