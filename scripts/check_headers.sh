@@ -18,9 +18,24 @@ trap 'rm -rf "$work"' EXIT
 eigen_dir=$(pkg-config --cflags-only-I eigen3 | sed 's/^ *-I//; s/ .*//')
 export root work eigen_dir
 
+# Combinations a third-party header cannot compile, each with its reason; reported as "skip".
+# websocketpp 0.8.2 (Debian, the latest release) writes template-ids as constructor names, which
+# C++20 forbids and GCC refuses (zaphoyd/websocketpp issues 991 and 1124; Clang accepts them).
+known_failure() {
+  case "$1 $2 $3" in
+  "g++ c++20 presentpostures/adapters/ws_view.hpp") echo "websocketpp 0.8.2 is not C++20 with GCC" ;;
+  *) return 1 ;;
+  esac
+}
+export -f known_failure
+
 check_one() {
   local compiler=$1 standard=$2 header=$3
-  local name tu log
+  local name tu log reason
+  if reason=$(known_failure "$compiler" "$standard" "$header"); then
+    echo "skip $compiler $standard $header: $reason"
+    return 0
+  fi
   name=$(echo "$header" | tr '/.' '__')
   # C++17 with the instantiation code; C++20 the header alone (the instantiations cost most of the
   # time and their warnings rarely depend on the standard; what C++20 changes in the header itself
@@ -52,5 +67,6 @@ for compiler in "${compilers[@]}"; do
   done
 done | xargs -P "${PRESENTPOSTURES_JOBS:-2}" -L 1 bash -c 'check_one "$@"' _ | tee "$work/results.txt" || status=1
 echo "headers: $(echo "$headers" | wc -w), compilers: ${compilers[*]}, standards: c++17 c++20," \
-  "$(grep -c '^ok' "$work/results.txt") passed, $(grep -c '^FAIL' "$work/results.txt" || true) failed"
+  "$(grep -c '^ok' "$work/results.txt") passed, $(grep -c '^FAIL' "$work/results.txt" || true) failed," \
+  "$(grep -c '^skip' "$work/results.txt" || true) skipped (a dependency's own limit, named above)"
 exit $status

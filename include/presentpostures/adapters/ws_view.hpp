@@ -6,7 +6,9 @@
 /// after it connected. Built on websocketpp (Debian libwebsocketpp-dev) over
 /// Boost.Asio (libboost-dev); its I/O runs on its own thread, so broadcast()
 /// may be called from the pipeline's thread. Header-only like the library;
-/// the program that includes it links Threads::Threads.
+/// the program that includes it links Threads::Threads. C++17 with GCC:
+/// websocketpp 0.8.2 (Debian's, the latest release) is not valid C++20 and
+/// GCC refuses it (zaphoyd/websocketpp issues 991, 1124); Clang accepts it.
 
 #include <atomic>
 #include <cstdint>
