@@ -102,7 +102,8 @@ std::string hostile_event(FuzzedDataProvider& in) {
   for (int m = 0; m < mutations; ++m) {
     std::vector<std::string> keys;
     for (const auto& item : event.items()) keys.push_back(item.key());
-    const std::string key = in.ConsumeBool()
+    // An event whose keys were all erased has none to pick (keys.size() - 1 would wrap).
+    const std::string key = in.ConsumeBool() && !keys.empty()
                                 ? keys[in.ConsumeIntegralInRange<std::size_t>(0, keys.size() - 1)]
                                 : in.ConsumeRandomLengthString(12);
     if (in.ConsumeIntegralInRange<int>(0, 7) == 0)
