@@ -13,3 +13,9 @@ fail() {
   for f in "$work"/*.err; do [ -f "$f" ] && { echo "--- $f" >&2; tail -30 "$f" >&2; }; done
   exit 1
 }
+# start_child COMMAND...: runs it in the background, killed on exit; its pid in $child_pid.
+start_child() {
+  "$@" &
+  child_pid=$!
+  pids+=("$child_pid")
+}

@@ -84,16 +84,13 @@ while True:
         sys.exit(0)
     time.sleep(0.02)
 EOF
-"$python" "$work/reader.py" "$work/live" "$work/stop" >"$work/reader.txt" 2>"$work/reader.err" &
-reader_pid=$!
-pids+=("$reader_pid")
+start_child "$python" "$work/reader.py" "$work/live" "$work/stop" >"$work/reader.txt" 2>"$work/reader.err"
+reader_pid=$child_pid
 
-"$cli" send-kinect "$work/session.xdf" --format xdf --to "127.0.0.1:$kinect_port" 2>"$work/send_kinect.err" &
-kinect_pid=$!
-pids+=("$kinect_pid")
-"$cli" send "$work/session.xdf" --to "127.0.0.1:$watch_port" 2>"$work/send.err" &
-watch_pid=$!
-pids+=("$watch_pid")
+start_child "$cli" send-kinect "$work/session.xdf" --format xdf --to "127.0.0.1:$kinect_port" 2>"$work/send_kinect.err"
+kinect_pid=$child_pid
+start_child "$cli" send "$work/session.xdf" --to "127.0.0.1:$watch_port" 2>"$work/send.err"
+watch_pid=$child_pid
 count_traces() {
   "$python" -c '
 import sys, xml.etree.ElementTree as ET

@@ -42,9 +42,8 @@ udp_port_of() {
 }
 
 # oscdump on a port the kernel chooses ("0"); bound (and so queuing) once /proc shows it.
-"$oscdump" -L 0 >"$work/vmc.txt" 2>"$work/oscdump.err" &
-oscdump_pid=$!
-pids+=("$oscdump_pid")
+start_child "$oscdump" -L 0 >"$work/vmc.txt" 2>"$work/oscdump.err"
+oscdump_pid=$child_pid
 vmc_port=
 for _ in $(seq 600); do
   vmc_port=$(udp_port_of "$oscdump_pid") && break
@@ -69,20 +68,17 @@ for _ in $(seq 600); do  # 60 s: generous on a loaded machine
 done
 [ -n "$watch_port" ] && [ -n "$kinect_port" ] || fail "live did not report its ports"
 
-"$cli" send-kinect "$session" --format xdf --to "127.0.0.1:$kinect_port" 2>"$work/send_kinect.err" &
-kinect_pid=$!
-pids+=("$kinect_pid")
-"$cli" send "$session" --to "127.0.0.1:$watch_port" 2>"$work/send1.err" &
-watch_pid=$!
-pids+=("$watch_pid")
+start_child "$cli" send-kinect "$session" --format xdf --to "127.0.0.1:$kinect_port" 2>"$work/send_kinect.err"
+kinect_pid=$child_pid
+start_child "$cli" send "$session" --to "127.0.0.1:$watch_port" 2>"$work/send1.err"
+watch_pid=$child_pid
 sleep 8
 kill -TERM "$watch_pid"
 wait "$watch_pid" || fail "send (watches) did not stop cleanly on SIGTERM"
 grep -q "stopped by signal" "$work/send1.err" || fail "send did not report the signal"
 sleep 5 # both watches silent; the Kinect goes on
-"$cli" send "$session" --to "127.0.0.1:$watch_port" 2>"$work/send2.err" &
-watch_pid=$!
-pids+=("$watch_pid")
+start_child "$cli" send "$session" --to "127.0.0.1:$watch_port" 2>"$work/send2.err"
+watch_pid=$child_pid
 sleep 6
 kill -TERM "$watch_pid" "$kinect_pid" 2>/dev/null || true
 wait "$watch_pid" || fail "send (second run) did not stop cleanly"
