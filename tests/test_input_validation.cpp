@@ -369,14 +369,19 @@ TEST_CASE("a board's own shapes: any number, size and place, Table I by id", "[e
   for (std::size_t i = 0; i < pipeline::SessionEvents::max_board_shapes + 5; ++i)
     many.push_back(
         {{"id", "s" + std::to_string(i)}, {"kind", "circle"}, {"size_m", 0.01}, {"board_centre", {0, 0}}});
-  pipeline::SessionEvents crowded;
-  pipeline::detail::read_event(crowded,
-                               event(nlohmann::json{{"event", "board"},
-                                                    {"world_q_board_wxyz", {1, 0, 0, 0}},
-                                                    {"world_p_board", {0, 0, 0}},
-                                                    {"shapes", many}}
-                                         .dump()),
-                               "s.xdf");
+  // A board at the world origin listing `board_shapes`, read as the replay reads it.
+  const auto board_listing = [](const nlohmann::json& board_shapes) {
+    pipeline::SessionEvents board_events;
+    pipeline::detail::read_event(board_events,
+                                 event(nlohmann::json{{"event", "board"},
+                                                      {"world_q_board_wxyz", {1, 0, 0, 0}},
+                                                      {"world_p_board", {0, 0, 0}},
+                                                      {"shapes", board_shapes}}
+                                           .dump()),
+                                 "s.xdf");
+    return board_events;
+  };
+  const pipeline::SessionEvents crowded = board_listing(many);
   REQUIRE(crowded.pattern);
   CHECK(crowded.pattern->shapes.size() == pipeline::SessionEvents::max_board_shapes);
   CHECK(crowded.problems.size() == 5);
@@ -386,14 +391,7 @@ TEST_CASE("a board's own shapes: any number, size and place, Table I by id", "[e
                     {"kind", "rectangle"},
                     {"size_m", 100},
                     {"board_centre", {0, 0}}});
-  pipeline::SessionEvents walls;
-  pipeline::detail::read_event(walls,
-                               event(nlohmann::json{{"event", "board"},
-                                                    {"world_q_board_wxyz", {1, 0, 0, 0}},
-                                                    {"world_p_board", {0, 0, 0}},
-                                                    {"shapes", huge}}
-                                         .dump()),
-                               "s.xdf");
+  const pipeline::SessionEvents walls = board_listing(huge);
   REQUIRE(walls.pattern);
   std::size_t points = 0;
   for (const auto& shape : walls.pattern->shapes) points += shape.board_points.size();
